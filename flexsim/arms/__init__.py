@@ -1,0 +1,6 @@
+"""Arm kinds: one module per kind, each with ``ARM``, ``PARAMETERS`` and ``build``."""
+
+from . import constrained_single_link
+
+#: arm kind key -> module
+ARMS = {constrained_single_link.ARM: constrained_single_link}

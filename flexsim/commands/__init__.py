@@ -1,0 +1,9 @@
+"""Sub-commands of the ``flexsim`` command line, one module each.
+
+Each module has ``add_parser(subparsers)`` which registers the command and
+sets ``func(args) -> int``.
+"""
+
+from . import converge, modes
+
+COMMANDS = [modes, converge]

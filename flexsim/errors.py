@@ -1,0 +1,44 @@
+"""Exception classes of flexsim.
+
+Every error that a user can cause with a file or an argument is one of these;
+the command-line interface prints its message on one line and exits with 2.
+Each message names the file (when there is one), the field, what was
+expected and, when obvious, the fix.
+"""
+
+from __future__ import annotations
+
+
+class FlexsimError(Exception):
+    """Base class of the errors that the command line reports as user errors."""
+
+
+class ModelFileError(FlexsimError, ValueError):
+    """A model file is missing, unreadable or invalid."""
+
+
+class ScenarioError(FlexsimError, ValueError):
+    """A scenario file is missing, unreadable or invalid."""
+
+
+class MeasurementFormatError(FlexsimError, ValueError):
+    """A measurement file does not follow ``shared/formats/measurement.md``."""
+
+
+class ArchiveError(FlexsimError, ValueError):
+    """A result archive is missing, incomplete or not a flexsim archive."""
+
+
+class IntegrationError(FlexsimError, RuntimeError):
+    """A time integration failed (unstable step, non-finite state, singular system)."""
+
+
+class PluginError(FlexsimError, ValueError):
+    """An effect, controller or integrator plugin is unknown or misused."""
+
+
+def located(path: object, field: str | None, message: str) -> str:
+    """Format ``"<path>: <field>: <message>"``, leaving out the parts that are None."""
+    parts = [str(p) for p in (path, field) if p not in (None, "")]
+    parts.append(message)
+    return ": ".join(parts)

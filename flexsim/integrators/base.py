@@ -1,0 +1,69 @@
+"""The integrator contract and registry, after SciPy's ``OdeSolver`` (``_ivp/base.py``).
+
+An integrator steps a :class:`flexsim.model.Model` from an initial state
+under external inputs r(t). It has an ``order`` (of its global error in the
+step), a ``status`` (``running``, ``finished``, ``failed``) and ``step()``
+returning ``(success, message)``; stepping after it finished is a
+RuntimeError. ``run()`` steps to the end and collects the outputs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..errors import PluginError
+
+#: r(t) -> inputs; for t of shape (k,) returns shape (k, n_r)
+InputFunction = Callable[[np.ndarray], np.ndarray]
+
+INTEGRATORS: dict[str, type] = {}
+
+
+def register_integrator(cls: type) -> type:
+    """Class decorator: store ``cls`` in INTEGRATORS under ``cls.name`` (duplicates rejected)."""
+    name = getattr(cls, "name", None)
+    if not name:
+        raise PluginError(f"integrator class {cls.__name__} has no 'name' attribute")
+    if name in INTEGRATORS and INTEGRATORS[name] is not cls:
+        raise PluginError(f"integrator name {name!r} is registered twice ({INTEGRATORS[name].__name__}, {cls.__name__})")
+    INTEGRATORS[name] = cls
+    return cls
+
+
+def get_integrator(key) -> type:
+    """Look an integrator up by registry key or return the class itself."""
+    if isinstance(key, type):
+        return key
+    try:
+        return INTEGRATORS[key]
+    except KeyError:
+        raise PluginError(f"integrator must be one of {sorted(INTEGRATORS)}; got {key!r}") from None
+
+
+@dataclass
+class Trajectory:
+    """What an integrator returns: output samples and, optionally, the coordinates.
+
+    Attributes
+    ----------
+    time
+        Output times [s], shape (k,).
+    outputs
+        Channel name -> values, shape (k,).
+    states
+        Optional ``q``, ``v``, ``z`` arrays of shape (k, n).
+    success, message
+        Status of the run.
+    stats
+        Counters (steps, factorizations, Newton iterations, wall time).
+    """
+
+    time: np.ndarray
+    outputs: dict[str, np.ndarray]
+    states: dict[str, np.ndarray] = field(default_factory=dict)
+    success: bool = True
+    message: str = ""
+    stats: dict = field(default_factory=dict)

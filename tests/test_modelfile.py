@@ -1,0 +1,70 @@
+"""Model files: the nominal file loads; bad files exit 2 with one clear line."""
+
+import pytest
+
+from flexsim import modelfile
+from flexsim.cli import main
+from flexsim.errors import ModelFileError
+
+GOOD = """
+arm = "constrained_single_link"
+[link]
+length = 0.9
+mass_per_length = 0.405
+EI = 2.9046
+[hub]
+inertia = 0.01
+[mesh]
+elements = 8
+"""
+
+
+def test_nominal_model_file(liu_model_path):
+    spec = modelfile.load(liu_model_path)
+    assert spec.arm == "constrained_single_link"
+    assert spec.params == {"link.length": 0.9, "link.mass_per_length": 0.405, "link.EI": 2.9046, "hub.inertia": 0.01}
+    assert spec.elements == 32
+
+
+@pytest.mark.parametrize(
+    "old,new,match",
+    [
+        ("EI = 2.9046", "EII = 2.9046", r"link\.EII: unknown parameter \(did you mean 'link\.EI'\?\)"),
+        ("EI = 2.9046\n", "", r"required parameters missing: link\.EI \[N m\^2\]"),
+        ("length = 0.9", "length = -0.9", r"link\.length: must be > 0 \[m\]; got -0\.9"),
+        ("EI = 2.9046", "EI = 0.0", r"link\.EI: must be > 0"),
+        ("elements = 8", "elements = 0", r"mesh\.elements: must be a whole number >= 1; got 0"),
+        ("[hub]", "[hubb]", r"hubb: unknown key \(did you mean 'hub'\?\)"),
+        ('arm = "constrained_single_link"', 'arm = "constrained_single_lnk"', r"arm: unknown arm .*did you mean"),
+        ("length = 0.9", 'length = "long"', r"link\.length: must be a number \[m\]"),
+    ],
+    ids=["unknown-key", "missing", "negative-length", "zero-EI", "zero-elements", "unknown-table", "unknown-arm", "not-number"],
+)
+def test_bad_model_files(tmp_path, capsys, old, new, match):
+    path = tmp_path / "bad.toml"
+    path.write_text(GOOD.replace(old, new))
+    with pytest.raises(ModelFileError, match=match):
+        modelfile.load(path)
+    code = main(["modes", str(path)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1, err
+    assert str(path) in err and "Traceback" not in err
+
+
+def test_missing_and_invalid_toml(tmp_path, capsys):
+    assert main(["modes", str(tmp_path / "none.toml")]) == 2
+    assert "model file not found" in capsys.readouterr().err
+    bad = tmp_path / "x.toml"
+    bad.write_text("arm = ")
+    assert main(["modes", str(bad)]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+
+
+def test_overrides_are_validated(liu_model_path):
+    spec = modelfile.load(liu_model_path)
+    assert spec.with_overrides({"link.EI": 3.0, "mesh.elements": 4}).params["link.EI"] == 3.0
+    with pytest.raises(ModelFileError, match="did you mean 'link.EI'"):
+        spec.with_overrides({"link.EJ": 3.0})
+    with pytest.raises(ModelFileError, match="must be > 0"):
+        spec.with_overrides({"hub.inertia": -1})
