@@ -11,8 +11,12 @@ the surface, the sign of shared/formats/measurement.md); eq. 15.
 
 Outputs are recovered from equilibrium, so that they converge at the rate of
 the displacements: λ is the constraint reaction; the root moment
-EI v_xx(0, t) is τ − I_h θ'' (eq. 7), not a second derivative of shape
-functions.
+EI v_xx(0, t) is the reaction of the link on the hub, row θ of
+(M_link a + K q) — which the hub equation makes equal to τ − I_h θ'' (eq. 7)
+— not a second derivative of shape functions. Written on the link side it
+holds unchanged when effects act on the hub (friction) or the input (lag),
+and it does not depend on the input, so a controller may feed it back
+without an algebraic loop.
 
 References
 ----------
@@ -76,6 +80,7 @@ def build(params: dict[str, float], elements: int) -> Model:
     n2 = keep.size
     theta = keep.tolist().index(slope_dof(0))
     tip = keep.tolist().index(deflection_dof(elements))
+    M_link = M.copy()
     M = M.tolil()
     M[theta, theta] += hub_inertia
     M = M.tocsr()
@@ -99,8 +104,8 @@ def build(params: dict[str, float], elements: int) -> Model:
         "hub_rate": Channel("hub_rate", "rad/s", v=unit(theta), doc="hub rate θ'"),
         "contact_force": Channel("contact_force", "N", mu=np.array([1.0]), doc="contact force λ (pin reaction)"),
         "root_moment": Channel(
-            "root_moment", "N m", a=-hub_inertia * unit(theta), r=np.array([1.0]),
-            doc="root bending moment EI v_xx(0) = τ − I_h θ'' (Liu eq. 7)",
+            "root_moment", "N m", q=K[theta].toarray().ravel(), a=M_link[theta].toarray().ravel(),
+            doc="root bending moment EI v_xx(0): link reaction on the hub, = τ − I_h θ'' (Liu eq. 7)",
         ),
         "tip_deflection": Channel(
             "tip_deflection", "m", q=length * unit(theta) - unit(tip), doc="v(ℓ) = ℓθ − w(ℓ)"
@@ -131,6 +136,8 @@ def build(params: dict[str, float], elements: int) -> Model:
             "theta_dof": theta,
             "tip_dof": tip,
             "beam_stiffness": K.copy(),
+            "beam_mass": M_link,
+            "hub_inertia": hub_inertia,
             "field_matrices": {"deflection": deflection},
             "field_coordinates": {"deflection": mesh.nodes},
             "elements": elements,

@@ -4,6 +4,6 @@ Each module has ``add_parser(subparsers)`` which registers the command and
 sets ``func(args) -> int``.
 """
 
-from . import converge, modes
+from . import converge, export, info, modes, plot, run
 
-COMMANDS = [modes, converge]
+COMMANDS = [modes, converge, run, plot, info, export]

@@ -340,6 +340,11 @@ class NewmarkFamily:
         rho = np.max(np.abs(la.eigvals(P)))
         if rho > 1.0 + 1e-8:
             self.status = "failed"
+            if self.beta >= 0.5 * self.gamma >= 0.25:
+                raise IntegrationError(
+                    f"{self.name}: the model itself is unstable (the scheme is unconditionally stable, yet its "
+                    f"step map grows: spectral radius {rho:.6f} at h = {self.h:g} s); check the controller and its gains"
+                )
             raise IntegrationError(
                 f"{self.name}: the step h = {self.h:g} s is unstable for this model (spectral radius {rho:.6f} > 1); "
                 "use a smaller solver.dt or the average-acceleration Newmark scheme"

@@ -1,0 +1,145 @@
+"""Scenario runner: errors, determinism, interruption, every shipped scenario."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from flexsim import archive, scenario
+from flexsim.cli import main
+from flexsim.errors import ScenarioError
+
+from conftest import REPO, SCENARIOS
+
+SCENARIO = """
+name = "t"
+model = "{model}"
+[inputs.hub_torque]
+type = "raised_cosine_step"
+amplitude = 0.9
+duration = 0.5
+[solver]
+dt = 1e-3
+t_end = 0.2
+elements = 4
+"""
+
+
+def write_scenario(tmp_path, text=None, **replace):
+    text = text or SCENARIO.format(model=(REPO / "models" / "liu2016.toml").as_posix())
+    for old, new in replace.items():
+        text = text.replace(old.replace("_", " "), new)
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    "edit,match",
+    [
+        (("[solver]", "[solvr]"), r"solvr: unknown key \(did you mean 'solver'\?\)"),
+        (("dt = 1e-3", "dtt = 1e-3"), r"solver\.dtt: unknown key \(did you mean 'dt'\?\)"),
+        (("dt = 1e-3", 'dt = "fast"'), r"solver\.dt: must be int or float; got 'fast'"),
+        (("t_end = 0.2", "t_end = 0.0005"), r"solver\.dt: step 0\.001 s is larger than the end time .* choose dt <= t_end"),
+        (("liu2016.toml", "nothere.toml"), r"model: model file .*nothere\.toml.* not found"),
+        (("raised_cosine_step", "raised_cosine_stp"), r"inputs\.hub_torque.*did you mean 'raised_cosine_step'"),
+        (("amplitude = 0.9", "amplitud = 0.9"), r"inputs\.hub_torque.*amplitud.*did you mean 'amplitude'"),
+        (("[inputs.hub_torque]", "[inputs.hub_torq]"), r"inputs\.hub_torq: .*did you mean 'hub_torque'"),
+    ],
+    ids=["unknown-table", "unknown-key", "wrong-type", "dt-gt-tend", "missing-model", "signal-type", "signal-key", "input-name"],
+)
+def test_scenario_errors_exit_2_with_one_line(tmp_path, capsys, edit, match):
+    path = write_scenario(tmp_path)
+    path.write_text(path.read_text().replace(*edit))
+    with pytest.raises(ScenarioError, match=match):
+        scenario.load(path)
+    code = main(["run", str(path), "-o", str(tmp_path / "x.h5")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1, err
+    assert str(path) in err and "Traceback" not in err
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_set_overrides_are_validated(tmp_path, capsys):
+    path = write_scenario(tmp_path)
+    assert main(["run", str(path), "--set", "solver.dtt=1e-4", "-o", str(tmp_path / "x.h5")]) == 2
+    assert "did you mean 'dt'" in capsys.readouterr().err
+    assert main(["run", str(path), "--set", "link.EJ=1", "-o", str(tmp_path / "x.h5")]) == 2
+    assert "did you mean 'link.EI'" in capsys.readouterr().err
+
+
+def _contents(path):
+    """Every dataset and attribute of an archive, except the timing fields."""
+    skip = {"created", "wall_time", "stats"}
+    out = {}
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            for key, value in obj.attrs.items():
+                if key not in skip:
+                    out[f"{name}@{key}"] = value
+            if isinstance(obj, h5py.Dataset):
+                out[name] = obj[()]
+        visit("/", f)
+        f.visititems(visit)
+    return out
+
+
+def test_running_twice_gives_identical_archives(tmp_path):
+    path = write_scenario(tmp_path)
+    a, b = tmp_path / "a.h5", tmp_path / "b.h5"
+    assert main(["run", str(path), "-o", str(a), "--quiet"]) == 0
+    assert main(["run", str(path), "-o", str(b), "--quiet"]) == 0
+    ca, cb = _contents(a), _contents(b)
+    ca = {k: v for k, v in ca.items() if not k.endswith("@command_line")}
+    cb = {k: v for k, v in cb.items() if not k.endswith("@command_line")}
+    assert ca.keys() == cb.keys()
+    for key in ca:
+        np.testing.assert_array_equal(ca[key], cb[key], err_msg=key)
+
+
+def test_default_archive_path_and_summary(tmp_path, capsys, monkeypatch):
+    path = write_scenario(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(path), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "results/t.h5" in out and "wall time" in out and "contact_force" in out
+    arc = archive.load(tmp_path / "results" / "t.h5")
+    assert arc.metadata["scenario_text"] == path.read_text()
+    assert arc.metadata["solver"]["dt"] == 1e-3
+
+
+def test_ctrl_c_leaves_no_complete_archive(tmp_path):
+    path = write_scenario(tmp_path)
+    out = tmp_path / "long.h5"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flexsim.cli", "run", str(path), "-o", str(out),
+         "--set", "solver.t_end=400.0", "--set", "solver.dt=1e-4", "--set", "mesh.elements=16"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tmp_path,
+    )
+    time.sleep(3.0)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert b"interrupted" in err
+    assert not out.exists()
+    assert not list(tmp_path.glob(".long.h5*"))
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.toml")), ids=lambda p: p.stem)
+def test_every_shipped_scenario_runs_shortened(tmp_path, path):
+    sc = scenario.load(path)
+    dt = sc.solver["dt"]
+    t_end = dt * 20
+    out = tmp_path / "x.h5"
+    code = main(["run", str(path), "-o", str(out), "--quiet", "--set", f"solver.t_end={t_end!r}"])
+    assert code == 0
+    assert archive.load(out).completed
