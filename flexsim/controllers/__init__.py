@@ -1,0 +1,127 @@
+"""Registry of controllers, and closing the loop of a scenario.
+
+Built-ins are imported explicitly, so a broken one fails at import. A user
+adds a controller from a Python file of their own: the scenario's
+``[controller]`` table names it with ``file = "my_controller.py"`` (relative
+to the scenario), and that file defines a :class:`Controller` subclass
+decorated with :func:`register_controller` (see docs/controllers.md).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import PluginError, ScenarioError, located
+from ..modelfile import nearest
+from .base import Controller, LinearRealization, close_loop_linear
+
+CONTROLLERS: dict[str, type] = {}
+
+
+def register_controller(cls: type) -> type:
+    """Class decorator: store ``cls`` in CONTROLLERS under ``cls.name``; duplicates are rejected."""
+    name = getattr(cls, "name", "")
+    if not name:
+        raise PluginError(f"controller class {cls.__name__} has no 'name'")
+    if name in CONTROLLERS and CONTROLLERS[name] is not cls:
+        raise PluginError(f"controller name {name!r} is registered twice ({CONTROLLERS[name].__name__}, {cls.__name__})")
+    CONTROLLERS[name] = cls
+    return cls
+
+
+def get_controller(key) -> type:
+    """A controller class by registry key, or the class itself."""
+    if isinstance(key, type):
+        return key
+    try:
+        return CONTROLLERS[key]
+    except KeyError:
+        raise PluginError(f"controller must be one of {sorted(CONTROLLERS)}; got {key!r}{nearest(str(key), CONTROLLERS)}") from None
+
+
+from .liu2016 import PassivePD, RootMomentInput  # noqa: E402
+from .pd import HubPD  # noqa: E402
+
+for _cls in (RootMomentInput, PassivePD, HubPD):
+    register_controller(_cls)
+
+
+def load_user_controllers(path: str | Path) -> None:
+    """Import a user's Python file that registers controllers."""
+    path = Path(path)
+    if not path.exists():
+        raise PluginError(f"{path}: controller file not found")
+    spec = importlib.util.spec_from_file_location(f"flexsim_user_controllers_{abs(hash(str(path)))}", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:  # a user's file: report it on one line
+        raise PluginError(f"{path}: importing the controller file failed: {type(exc).__name__}: {exc}") from None
+
+
+def _resolve(table: dict, where: str, base: Path):
+    table = dict(table)
+    if "file" in table:
+        file = Path(table.pop("file"))
+        load_user_controllers(file if file.is_absolute() else base / file)
+    if "name" not in table:
+        raise ScenarioError(located(where, "controller.name", f"missing; one of {sorted(CONTROLLERS)}"))
+    name = table.pop("name")
+    try:
+        cls = get_controller(name)
+    except PluginError as exc:
+        raise ScenarioError(located(where, "controller.name", str(exc))) from None
+    declared = {p.name: p for p in cls.parameters}
+    params = {}
+    for key, value in table.items():
+        if key not in declared:
+            raise ScenarioError(located(where, f"controller.{key}", f"unknown parameter of {name!r}{nearest(key, declared)}; parameters: {', '.join(declared) or 'none'}"))
+        fault = declared[key].check(value)
+        if fault:
+            raise ScenarioError(located(where, f"controller.{key}", fault))
+        params[key] = value
+    missing = [p.name for p in cls.parameters if p.default is None and p.name not in params]
+    if missing:
+        raise ScenarioError(located(where, "controller", f"{name!r} needs parameters: {', '.join(missing)}"))
+    for p in cls.parameters:
+        params.setdefault(p.name, p.default)
+    return cls, params
+
+
+def validate_controller(table: dict, where: str, base: Path) -> None:
+    """Check a scenario's ``[controller]`` table (name, parameters, user file)."""
+    _resolve(table, where, base)
+
+
+def references_of(table: dict, where: str, base: Path) -> tuple[str, ...]:
+    """Reference signal names that the controller of ``table`` reads."""
+    if not table:
+        return ()
+    cls, _ = _resolve(table, where, base)
+    return tuple(cls.references)
+
+
+def close_loop(model, table: dict, signals: dict, scenario) -> tuple:
+    """Close the loop of a scenario: (closed model, signals, info)."""
+    where = scenario.path or scenario.name
+    base = Path(scenario.path).parent if scenario.path else Path(".")
+    cls, params = _resolve(table, where, base)
+    ctrl = cls(params)
+    real = ctrl.realization(model)
+    if real is None:
+        raise PluginError(f"controller {cls.name!r} has no linear realization; the custom backend needs one")
+    from .liu2016 import warn
+
+    warn(ctrl.warnings(model, signals))
+    closed = close_loop_linear(model, real)
+    sig = {name: s for name, s in signals.items() if name in closed.inputs}
+    return closed, sig, {"name": cls.name, "parameters": params, "states": list(real.state_names)}
+
+
+__all__ = ["CONTROLLERS", "Controller", "LinearRealization", "close_loop", "close_loop_linear", "get_controller",
+           "register_controller", "load_user_controllers"]
