@@ -118,3 +118,65 @@ def time_study(
         "error_measure": "max over t of |simulated - exact| / max |exact|",
         "input": f"raised-cosine ramp to {amplitude} N m in {rise} s, held; {t_end} s",
     }
+
+
+#: refinement levels of the closed-loop study: (elements, step [s]), both halved
+LOOP_LEVELS = ((8, 5e-4), (16, 2.5e-4), (32, 1.25e-4))
+LOOP_CHANNELS = ("contact_force", "virtual_contact_force", "hub_angle", "hub_torque", "control_input")
+
+
+def loop_study(sc, levels=LOOP_LEVELS, output_dt: float = 1e-3) -> dict:
+    """Closed-loop refinement study of a Liu force-control scenario against the exact solution.
+
+    Elements (plant and compensator) and the step are refined together; at
+    each level: the max error of λ, f, θ, τ, u against the exact closed-loop
+    response (flexsim.exact.closed_loop_response) on a common output grid,
+    and the relative error of the first poles against the roots of eq. 56.
+    """
+    from . import loop, runner
+    from .arms.constrained_single_link import exact_parameters
+    from .exact import closed_loop_response
+    from .signals import Exponentials
+
+    loop.require_liu(sc)
+    ref = sc.inputs.get("contact_force_reference", {})
+    if ref.get("type") != "exponentials":
+        raise FlexsimError(f"{sc.path or sc.name}: the exact closed-loop response needs an 'exponentials' contact_force_reference")
+    lam_d = Exponentials(constant=ref.get("constant", 0.0), terms=tuple(tuple(t) for t in ref.get("terms", ())))
+    if sc.initial.get("state", "rest") != "rest":
+        raise FlexsimError(f"{sc.path or sc.name}: the exact closed-loop response starts from rest (initial.state = \"rest\")")
+    t_end = float(sc.solver["t_end"])
+    t = np.arange(0.0, t_end + 0.5 * output_dt, output_dt)
+    c = sc.controller
+    exact = closed_loop_response(exact_parameters(sc.model.params), c.get("k", 0.7), c["kp"], c["kd"], lam_d, t)
+    errors = {name: [] for name in LOOP_CHANNELS}
+    pole_err = []
+    for elements, dt in levels:
+        every = int(round(output_dt / dt))
+        lvl = scenario_with(sc, {"mesh.elements": elements, "solver.dt": dt, "outputs.every": every})
+        res = runner.run(lvl)
+        for name in LOOP_CHANNELS:
+            errors[name].append(float(np.abs(res.channels[name] - exact[name]).max()))
+        data = loop.loop_poles(lvl)
+        fe = np.array([complex(*z) for z in data["poles"]])
+        ex = np.array([complex(*z) for z in data["exact_poles"]])
+        fe, ex = fe[fe.imag >= 0][:7], ex[ex.imag >= 0][:7]
+        pole_err.append(float((np.abs(fe - ex) / np.abs(ex)).max()))
+    h = np.array([dt for _, dt in levels])
+    return {
+        "levels": [{"elements": n, "dt": dt} for n, dt in levels],
+        "max_error": errors,
+        "units": {name: "N" if "force" in name else ("rad" if name == "hub_angle" else "N m") for name in LOOP_CHANNELS},
+        "observed_order": {name: observed_orders(h, errors[name]) for name in LOOP_CHANNELS},
+        "pole_relative_error": pole_err,
+        "exact_overshoot": float(exact["contact_force"].max() - lam_d(np.array([1e9]))[0]),
+        "error_measure": "max over t of |simulated - exact| on a 1 ms grid",
+    }
+
+
+def scenario_with(sc, overrides: dict):
+    """The scenario re-read with ``--set`` style overrides added."""
+    from . import scenario as scenario_mod
+
+    merged = {**sc.overrides, **overrides}
+    return scenario_mod.load(sc.path, merged) if sc.path else sc

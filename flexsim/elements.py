@@ -81,3 +81,31 @@ def point_inertia(mass: float = 0.0, rotary_inertia: float = 0.0) -> np.ndarray:
     if mass < 0 or rotary_inertia < 0:
         raise ValueError(f"point inertias must be >= 0; got mass={mass}, rotary_inertia={rotary_inertia}")
     return np.diag([float(mass), float(rotary_inertia)])
+
+
+def hermite_shape(xi: np.ndarray, h: float) -> np.ndarray:
+    """Hermite cubic shape functions at ξ = (x − x_1)/h ∈ [0, 1], shape (len(ξ), 4)."""
+    xi = np.asarray(xi, dtype=float)
+    return np.stack(
+        [
+            1 - 3 * xi**2 + 2 * xi**3,
+            h * (xi - 2 * xi**2 + xi**3),
+            3 * xi**2 - 2 * xi**3,
+            h * (-(xi**2) + xi**3),
+        ],
+        axis=-1,
+    )
+
+
+def linear_load(h: float, x1: float, q1: float, q2: float) -> np.ndarray:
+    """Consistent load vector of a load varying linearly from q1 to q2 [N/m] over the element.
+
+    Three-point Gauss quadrature, exact for the degree-4 integrand.
+    ``x1`` is unused by the formula but kept for symmetry with field loads.
+    """
+    del x1
+    g = np.array([0.5 - np.sqrt(0.15), 0.5, 0.5 + np.sqrt(0.15)])
+    w = np.array([5.0, 8.0, 5.0]) / 18.0
+    N = hermite_shape(g, h)
+    q = q1 + (q2 - q1) * g
+    return h * (w * q) @ N

@@ -10,7 +10,7 @@ from .model import Model, _dense
 
 def constraint_basis(model: Model) -> np.ndarray:
     """Orthonormal basis Z of the null space of G (q = Z p satisfies G q = 0), shape (n2, n2 - m)."""
-    if model.m == 0:
+    if model.m_pos == 0:
         return np.eye(model.n2)
     return la.null_space(_dense(model.G))
 

@@ -5,12 +5,14 @@ Every arm, with its effects and (after closing the loop) its controller, is
 brought to this one form, which the integrators step::
 
     M a + C v + K q = F_mu mu + F_z z + B r(t) + f_nl(t, q, v)     (n2 rows)
-    G q = 0                                                          (m rows)
+    G q = 0                                                          (m_pos rows)
+    H_q q + H_a a + H_mu mu + H_z z = H_r r(t)                       (m_alg rows)
     z' = A_z z + A_zq q + A_zv v + A_za a + A_zmu mu + B_z r(t)       (n1 rows)
     y  = C_q q + C_v v + C_a a + C_mu mu + C_z z + D r(t)            (outputs)
 
 q, v = q', a = q'' are the second-order coordinates, mu the constraint
-multipliers (reactions), z first-order states (actuator lag, controller
+multipliers (reactions of the position constraints G, then the unknowns of
+the algebraic constraints H, e.g. an actuator command defined implicitly), z first-order states (actuator lag, controller
 states, filters), r the named external inputs. Matrices may be sparse or
 dense; the integrators convert as needed.
 """
@@ -101,6 +103,11 @@ class Model:
     A_zmu: np.ndarray | None = None
     B_z: np.ndarray | None = None
     F_z: np.ndarray | None = None
+    H_q: np.ndarray | None = None
+    H_a: np.ndarray | None = None
+    H_mu: np.ndarray | None = None
+    H_z: np.ndarray | None = None
+    H_r: np.ndarray | None = None
     state_names: tuple[str, ...] = ()
     constraint_names: tuple[str, ...] = ()
     nonlinear_forces: tuple[NonlinearForce, ...] = ()
@@ -113,9 +120,23 @@ class Model:
         return self.M.shape[0]
 
     @property
-    def m(self) -> int:
-        """Number of constraints."""
+    def m_pos(self) -> int:
+        """Number of position constraints G q = 0."""
         return np.shape(self.G)[0]
+
+    @property
+    def m_alg(self) -> int:
+        """Number of algebraic constraints (rows of H)."""
+        for name in ("H_mu", "H_q", "H_a", "H_z", "H_r"):
+            value = getattr(self, name)
+            if value is not None:
+                return np.shape(value)[0]
+        return 0
+
+    @property
+    def m(self) -> int:
+        """Number of multipliers: position constraints, then algebraic constraints."""
+        return self.m_pos + self.m_alg
 
     @property
     def n1(self) -> int:
@@ -136,14 +157,18 @@ class Model:
     def block(self, name: str) -> np.ndarray:
         """The named matrix as a dense array, zeros of the right shape when absent."""
         n2, m, n1, nr = self.n2, self.m, self.n1, self.nr
+        ma = self.m_alg
         shapes = {
-            "M": (n2, n2), "C": (n2, n2), "K": (n2, n2), "B": (n2, nr), "G": (m, n2),
+            "M": (n2, n2), "C": (n2, n2), "K": (n2, n2), "B": (n2, nr), "G": (self.m_pos, n2),
+            "H_q": (ma, n2), "H_a": (ma, n2), "H_mu": (ma, m), "H_z": (ma, n1), "H_r": (ma, nr),
             "F_mu": (n2, m), "F_z": (n2, n1), "A_z": (n1, n1), "A_zq": (n1, n2),
             "A_zv": (n1, n2), "A_za": (n1, n2), "A_zmu": (n1, m), "B_z": (n1, nr),
         }
         value = getattr(self, name)
         if value is None:
             if name == "F_mu":
+                if self.m_alg:
+                    raise ValueError("a model with algebraic constraints must give F_mu")
                 return _dense(self.G).T.copy()
             return np.zeros(shapes[name])
         value = _dense(value)
@@ -208,8 +233,12 @@ class Model:
             name: replace(ch, z=None if ch.z is None else np.concatenate([ch.z, np.zeros(k)]))
             for name, ch in self.channels.items()
         }
+        H_z = None
+        if self.m_alg:
+            H_z = np.hstack([self.block("H_z"), np.zeros((self.m_alg, k))])
         return replace(
             self,
+            H_z=H_z,
             A_z=A_new,
             A_zq=grow("A_zq", A_zq, n2),
             A_zv=grow("A_zv", A_zv, n2),

@@ -46,8 +46,32 @@ def initial_state(model: Model, sc: scenario_mod.Scenario) -> tuple[np.ndarray, 
         if not isinstance(offset, (int, float)) or isinstance(offset, bool):
             raise ScenarioError(located(where, f"initial.perturbation.{channel}", f"must be a number; got {offset!r}"))
         i = int(np.flatnonzero(ch.q)[0])
-        q0[i] += float(offset) / ch.q[i]
+        delta = float(offset) / ch.q[i]
+        if init.get("perturbation_shape", "static") == "static":
+            q0 = q0 + _static_shape(model, i, delta)
+        else:
+            q0[i] += delta
     return q0, v0, z0
+
+
+def _static_shape(model: Model, i: int, delta: float) -> np.ndarray:
+    """Change of q when coordinate i moves by ``delta`` and the others relax statically.
+
+    Minimizes the strain energy under the position constraints: K d + G^T mu + e_i nu = 0,
+    G d = 0, d_i = delta. The link thus keeps a deflection that fits the pinned tip (a
+    perturbation of the hub angle alone would put a kink into the first element, whose
+    forces grow without bound as the mesh is refined).
+    """
+    import scipy.linalg as la
+
+    n2, mp = model.n2, model.m_pos
+    K, G = model.block("K"), model.block("G")
+    e = np.zeros((1, n2))
+    e[0, i] = 1.0
+    A = np.block([[K, G.T, e.T], [G, np.zeros((mp, mp + 1))], [e, np.zeros((1, mp + 1))]])
+    rhs = np.zeros(n2 + mp + 1)
+    rhs[-1] = delta
+    return la.solve(A, rhs)[:n2]
 
 
 def run(sc: scenario_mod.Scenario, progress=None) -> Result:
@@ -62,11 +86,16 @@ def run(sc: scenario_mod.Scenario, progress=None) -> Result:
         model, signals, controller_info = close_loop(model, sc.controller, signals, sc)
     solver = sc.solver
     if solver["backend"] != "custom":
-        from .backends import run_backend
+        from .integrators.exudyn import run_scenario
 
-        result = run_backend(sc, model, signals, progress)
+        result = run_scenario(sc, progress=progress)
     else:
         q0, v0, z0 = initial_state(model, sc)
+        init = model.info.get("controller_initializer")
+        if init is not None:
+            from .simulate import input_function
+
+            z0 = init(model, q0, v0, z0, input_function(model, signals)(np.array([0.0]))[0])
         options = {k: solver[k] for k in ("beta", "gamma", "spectral_radius") if k in solver}
         result = simulate(
             model, signals, float(solver["t_end"]), float(solver["dt"]), integrator=solver["integrator"],

@@ -22,7 +22,7 @@ SCHEMA: dict[str, dict[str, tuple[type, ...]]] = {
     "": {"name": (str,), "description": (str,), "model": (str,), "parameters": (dict,), "inputs": (dict,),
          "initial": (dict,), "controller": (dict,), "solver": (dict,), "outputs": (dict,)},
     "initial": {"state": (str,), "contact_force": (int, float), "hub_torque": (int, float),
-                "perturbation": (dict,)},
+                "perturbation": (dict,), "perturbation_shape": (str,)},
     "solver": {"backend": (str,), "integrator": (str,), "dt": (int, float), "t_end": (int, float),
                "elements": (int,), "beta": (int, float), "gamma": (int, float), "spectral_radius": (int, float),
                "compensator_modes": (int,)},
@@ -165,6 +165,9 @@ def parse(data: dict, path: str | None = None, text: str = "", overrides: dict |
         raise ScenarioError(located(where, "initial.state", f"unknown state {state!r}{nearest(state, INITIAL_STATES)}; allowed: {', '.join(INITIAL_STATES)}"))
     if state == "rest" and ({"contact_force", "hub_torque"} & set(initial)):
         raise ScenarioError(located(where, "initial.state", "contact_force/hub_torque need state = \"equilibrium\""))
+    shape = initial.get("perturbation_shape", "static")
+    if shape not in ("static", "coordinate"):
+        raise ScenarioError(located(where, "initial.perturbation_shape", f"unknown shape {shape!r}{nearest(shape, ('static', 'coordinate'))}; allowed: static (the other coordinates relax statically), coordinate (only the named coordinate moves)"))
     if state == "equilibrium" and len({"contact_force", "hub_torque"} & set(initial)) != 1:
         raise ScenarioError(located(where, "initial", "state = \"equilibrium\" needs exactly one of contact_force [N] or hub_torque [N m]"))
     inputs = data.get("inputs", {})

@@ -60,23 +60,24 @@ def to_state_space(model: Model, channels=None) -> StateSpace:
     n2, m, n1, nr = model.n2, model.m, model.n1, model.nr
     Z = constraint_basis(model)
     k = Z.shape[1]
-    # [M, -F_mu; G, 0] [a; mu] = [B r - C v - K q + F_z z; 0]
-    S = np.block([[b("M"), -b("F_mu")], [b("G"), np.zeros((m, m))]])
+    # [M, -F_mu; G, 0; H_a, H_mu] [a; mu] = [B r - C v - K q + F_z z; 0; H_r r - H_q q - H_z z]
+    mp = model.m_pos
+    S = np.block([[b("M"), -b("F_mu")], [b("G"), np.zeros((mp, m))], [b("H_a"), b("H_mu")]])
     try:
         lu = la.lu_factor(S)
     except la.LinAlgError:
         raise IntegrationError("mass matrix with constraints is singular") from None
 
-    def solve(rhs_top: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def solve(rhs_top: np.ndarray, rhs_alg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         cols = rhs_top.shape[1]
-        x = la.lu_solve(lu, np.vstack([rhs_top, np.zeros((m, cols))]))
+        x = la.lu_solve(lu, np.vstack([rhs_top, np.zeros((mp, cols)), rhs_alg]))
         return x[:n2], x[n2:]
 
     # a, mu as linear maps of (p, p', z, r)
-    a_p, mu_p = solve(-b("K") @ Z)
-    a_dp, mu_dp = solve(-b("C") @ Z)
-    a_z, mu_z = solve(b("F_z"))
-    a_r, mu_r = solve(b("B"))
+    a_p, mu_p = solve(-b("K") @ Z, -b("H_q") @ Z)
+    a_dp, mu_dp = solve(-b("C") @ Z, np.zeros((model.m_alg, Z.shape[1])))
+    a_z, mu_z = solve(b("F_z"), -b("H_z"))
+    a_r, mu_r = solve(b("B"), b("H_r"))
     n = 2 * k + n1
     A = np.zeros((n, n))
     B = np.zeros((n, nr))

@@ -25,15 +25,17 @@ def static_state(model: Model, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
         Static coordinates, multipliers and first-order states.
     """
     n2, m, n1 = model.n2, model.m, model.n1
+    mp = model.m_pos
     b = model.block
     A = np.block(
         [
             [b("K"), -b("F_mu"), -b("F_z")],
-            [b("G"), np.zeros((m, m)), np.zeros((m, n1))],
+            [b("G"), np.zeros((mp, m)), np.zeros((mp, n1))],
+            [b("H_q"), b("H_mu"), b("H_z")],
             [-b("A_zq"), -b("A_zmu"), -b("A_z")],
         ]
     )
-    rhs = np.concatenate([b("B") @ r, np.zeros(m), b("B_z") @ r])
+    rhs = np.concatenate([b("B") @ r, np.zeros(mp), b("H_r") @ r, b("B_z") @ r])
     try:
         x = la.solve(A, rhs)
     except la.LinAlgError:

@@ -4,6 +4,6 @@ Each module has ``add_parser(subparsers)`` which registers the command and
 sets ``func(args) -> int``.
 """
 
-from . import converge, export, info, modes, plot, run
+from . import converge, export, info, modes, plot, poles, run
 
-COMMANDS = [modes, converge, run, plot, info, export]
+COMMANDS = [modes, converge, run, plot, info, export, poles]

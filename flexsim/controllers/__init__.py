@@ -43,18 +43,24 @@ def get_controller(key) -> type:
         raise PluginError(f"controller must be one of {sorted(CONTROLLERS)}; got {key!r}{nearest(str(key), CONTROLLERS)}") from None
 
 
-from .liu2016 import PassivePD, RootMomentInput  # noqa: E402
+from .liu2016 import PassivePD, PassivePDBeamCompensator, RootMomentInput  # noqa: E402
 from .pd import HubPD  # noqa: E402
 
-for _cls in (RootMomentInput, PassivePD, HubPD):
+for _cls in (RootMomentInput, PassivePD, PassivePDBeamCompensator, HubPD):
     register_controller(_cls)
 
 
+_LOADED: set[Path] = set()
+
+
 def load_user_controllers(path: str | Path) -> None:
-    """Import a user's Python file that registers controllers."""
+    """Import a user's Python file that registers controllers (once per file)."""
     path = Path(path)
     if not path.exists():
         raise PluginError(f"{path}: controller file not found")
+    if path.resolve() in _LOADED:
+        return
+    _LOADED.add(path.resolve())
     spec = importlib.util.spec_from_file_location(f"flexsim_user_controllers_{abs(hash(str(path)))}", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
@@ -112,15 +118,20 @@ def close_loop(model, table: dict, signals: dict, scenario) -> tuple:
     base = Path(scenario.path).parent if scenario.path else Path(".")
     cls, params = _resolve(table, where, base)
     ctrl = cls(params)
-    real = ctrl.realization(model)
-    if real is None:
-        raise PluginError(f"controller {cls.name!r} has no linear realization; the custom backend needs one")
     from .liu2016 import warn
 
     warn(ctrl.warnings(model, signals))
-    closed = close_loop_linear(model, real)
+    if hasattr(ctrl, "augment"):
+        closed = ctrl.augment(model)
+        states = [s for s in closed.state_names if s not in model.state_names]
+    else:
+        real = ctrl.realization(model)
+        if real is None:
+            raise PluginError(f"controller {cls.name!r} has no linear realization; the custom backend needs one")
+        closed = close_loop_linear(model, real)
+        states = list(real.state_names)
     sig = {name: s for name, s in signals.items() if name in closed.inputs}
-    return closed, sig, {"name": cls.name, "parameters": params, "states": list(real.state_names)}
+    return closed, sig, {"name": cls.name, "parameters": params, "states": states}
 
 
 __all__ = ["CONTROLLERS", "Controller", "LinearRealization", "close_loop", "close_loop_linear", "get_controller",

@@ -123,6 +123,9 @@ def close_loop_linear(plant: Model, ctrl: LinearRealization) -> Model:
         A sensor is not a channel of the plant, an actuator is not an input,
         or a sensor reads an actuated input directly (an algebraic loop).
     """
+    if plant.m_alg:
+        raise PluginError("close_loop_linear: the plant already has algebraic constraints (a closed loop); "
+                          "chain controllers in one realization instead")
     for s in ctrl.sensors:
         if s not in plant.channels:
             raise PluginError(f"controller sensor {s!r} is not a channel of the plant; channels: {sorted(plant.channels)}")

@@ -60,6 +60,11 @@ class _Blocks:
     A_za: np.ndarray
     A_zmu: np.ndarray
     B_z: np.ndarray
+    H_q: np.ndarray
+    H_a: np.ndarray
+    H_mu: np.ndarray
+    H_z: np.ndarray
+    H_r: np.ndarray
 
     @classmethod
     def of(cls, model: Model) -> "_Blocks":
@@ -109,6 +114,7 @@ class NewmarkFamily:
         self.blocks = _Blocks.of(model)
         n2, m, n1 = model.n2, model.m, model.n1
         self.sizes = (n2, m, n1)
+        self.m_pos = model.m_pos
         q = np.zeros(n2) if q0 is None else np.array(q0, dtype=float)
         v = np.zeros(n2) if v0 is None else np.array(v0, dtype=float)
         z = np.zeros(n1) if z0 is None else np.array(z0, dtype=float)
@@ -149,13 +155,14 @@ class NewmarkFamily:
         return f, dq, dv
 
     def _consistent_acceleration(self, t, q, v, z, r):
-        """Solve the equations at t for (a, mu) with G a = 0, then z'."""
+        """Solve the equations at t for (a, mu), with G a = 0 and the algebraic rows, then z'."""
         b = self.blocks
         n2, m, n1 = self.sizes
+        mp = self.m_pos
         f_nl = self._nonlinear(t, q, v)[0] if self.model.nonlinear_forces else 0.0
         rhs1 = b.B @ r - b.C @ v - b.K @ q + b.F_z @ z + f_nl
-        A = np.block([[b.M, -b.F_mu], [b.G, np.zeros((m, m))]])
-        rhs = np.concatenate([rhs1, -b.G @ v * 0.0])
+        A = np.block([[b.M, -b.F_mu], [b.G, np.zeros((mp, m))], [b.H_a, b.H_mu]])
+        rhs = np.concatenate([rhs1, np.zeros(mp), b.H_r @ r - b.H_q @ q - b.H_z @ z])
         try:
             x = la.solve(A, rhs)
         except la.LinAlgError as exc:
@@ -173,14 +180,18 @@ class NewmarkFamily:
         S11 = b.M + w * (ga * h * b.C + be * h * h * b.K)
         S12 = -w * b.F_mu
         S13 = -w * ga * h * b.F_z
-        S21 = b.G
+        mp = self.m_pos
+        # position rows scaled by 1/(beta h^2): G a = -G q~/(beta h^2)
+        S21 = np.vstack([b.G, be * h * h * b.H_q + b.H_a])
+        S22 = np.vstack([np.zeros((mp, m)), b.H_mu])
+        S23 = np.vstack([np.zeros((mp, n1)), ga * h * b.H_z])
         S31 = -(b.A_za + be * h * h * b.A_zq + ga * h * b.A_zv)
         S32 = -b.A_zmu
         S33 = np.eye(n1) - ga * h * b.A_z
         self.S = np.block(
             [
                 [S11, S12, S13],
-                [S21, np.zeros((m, m)), np.zeros((m, n1))],
+                [S21, S22, S23],
                 [S31, S32, S33],
             ]
         )
@@ -204,7 +215,7 @@ class NewmarkFamily:
             w * (b.B @ r1 + f_nl1 - b.C @ vt - b.K @ qt + b.F_z @ zt)
             - al * (b.B @ r0 + f_nl0 - b.C @ v - b.K @ q + b.F_mu @ mu + b.F_z @ z)
         )
-        rhs2 = -(b.G @ qt) / (be * h * h)
+        rhs2 = np.concatenate([-(b.G @ qt) / (be * h * h), b.H_r @ r1 - b.H_q @ qt - b.H_z @ zt])
         rhs3 = b.A_z @ zt + b.A_zq @ qt + b.A_zv @ vt + b.B_z @ r1
         return np.concatenate([rhs1, rhs2, rhs3]), (qt, vt, zt)
 
