@@ -56,3 +56,19 @@ def selection(n_total: int, keep: np.ndarray) -> sp.csr_matrix:
     """Matrix S of shape (n_total, len(keep)) with q_full = S q_kept (other DOFs zero)."""
     keep = np.asarray(keep, dtype=int)
     return sp.csr_matrix((np.ones(keep.size), (keep, np.arange(keep.size))), shape=(n_total, keep.size))
+
+
+def add_point_inertia(M: sp.spmatrix, node: int, mass: float = 0.0, rotary_inertia: float = 0.0) -> sp.csr_matrix:
+    """M with a rigid body's point mass [kg] and rotary inertia [kg m²] lumped at ``node``.
+
+    The body sits on the node's deflection DOF (mass) and slope DOF (rotary
+    inertia); its centre of mass is at the node.
+    """
+    from .elements import point_inertia
+
+    inertia = point_inertia(mass, rotary_inertia)
+    dofs = [deflection_dof(node), slope_dof(node)]
+    M = M.tolil(copy=True)
+    for i in range(2):
+        M[dofs[i], dofs[i]] += inertia[i, i]
+    return M.tocsr()

@@ -111,3 +111,30 @@ def test_disturbance_run_converges_in_the_mesh():
     # mesh-converged (8 vs 16 elements within 1e-3 N)
     assert np.abs(lam_a - lam_b).max() < 1e-3
     assert b.channels["control_input"][0] == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.fixture(scope="module")
+def loop_study():
+    from flexsim import convergence
+
+    return convergence.loop_study(scenario.load(REGULATION))
+
+
+def test_closed_loop_response_converges_to_the_exact_one(loop_study):
+    lam = np.array(loop_study["max_error"]["contact_force"])
+    # the exact response (residues of eqs. 46, 52-55 at the roots of eq. 56) is accurate to
+    # ~1e-10 N (docs/exact.md), far below the simulated errors compared here
+    assert lam[-1] < 1e-3
+    assert np.all(np.diff(lam) < 0), lam
+    for name in ("hub_angle", "hub_torque"):
+        err = np.array(loop_study["max_error"][name])
+        assert err[-1] < err[0], (name, err)
+    assert loop_study["pole_relative_error"][-1] < 1e-3
+
+
+def test_no_overshoot_beyond_the_exact_solution(loop_study):
+    sc = scenario.load(REGULATION)
+    res = runner.run(sc)
+    overshoot = res.channels["contact_force"].max() - 1.0
+    # the simulated overshoot may exceed the exact one only by the simulation's own error
+    assert overshoot <= loop_study["exact_overshoot"] + loop_study["max_error"]["contact_force"][-1]
