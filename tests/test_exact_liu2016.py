@@ -162,6 +162,37 @@ def test_many_roots_interlace_and_solve_their_equations():
     assert np.abs(np.tanh(c) - np.tan(c)).max() < 1e-12
 
 
+@pytest.mark.skipif(np.finfo(np.longdouble).eps > 1e-18, reason="needs an extended-precision long double")
+def test_roots_are_accurate_to_an_ulp_in_extended_precision():
+    # one Newton step of each unscaled equation in 80-bit arithmetic estimates the error of
+    # the double-precision root: measured <= 2.2e-16 relative (one ulp) for n <= 60
+    L = np.longdouble
+    eps, k = L(NOMINAL.eps), L(0.7)
+
+    def newton_error(roots, g, dg):
+        b = np.asarray(roots, dtype=L)
+        return float(np.abs(g(b) / dg(b) / b).max())
+
+    cases = [
+        (alpha_roots(0.7, N_MANY),
+         lambda b: k * (np.sin(b) + np.sinh(b)) + (1 - k) * b * (1 + np.cosh(b) * np.cos(b)),
+         lambda b: k * (np.cos(b) + np.cosh(b)) + (1 - k) * (1 + np.cosh(b) * np.cos(b))
+         + (1 - k) * b * (np.sinh(b) * np.cos(b) - np.cosh(b) * np.sin(b))),
+        (theta_roots(NOMINAL.eps, N_MANY),
+         lambda b: 2 * np.sinh(b) * np.sin(b) - eps * b**3 * (np.cosh(b) * np.sin(b) - np.sinh(b) * np.cos(b)),
+         lambda b: 2 * (np.cosh(b) * np.sin(b) + np.sinh(b) * np.cos(b))
+         - 3 * eps * b**2 * (np.cosh(b) * np.sin(b) - np.sinh(b) * np.cos(b)) - 2 * eps * b**3 * np.sinh(b) * np.sin(b)),
+        (delta_roots(N_MANY),
+         lambda b: b * (1 + np.cosh(b) * np.cos(b)) - (np.sin(b) + np.sinh(b)),
+         lambda b: (1 + np.cosh(b) * np.cos(b)) + b * (np.sinh(b) * np.cos(b) - np.cosh(b) * np.sin(b))
+         - (np.cos(b) + np.cosh(b))),
+        (beta_roots(N_MANY), lambda c: np.tanh(c) * np.cos(c) - np.sin(c),
+         lambda c: np.cos(c) / np.cosh(c) ** 2 - np.tanh(c) * np.sin(c) - np.cos(c)),
+    ]
+    for roots, g, dg in cases:
+        assert newton_error(roots, g, dg) < 4.5e-16  # two ulps
+
+
 def test_alpha_at_k0_are_the_clamped_free_roots():
     # k = 0: the numerator of eq. 34 is β (1 + cosh β cos β) (A4); round-off level
     np.testing.assert_allclose(alpha_roots(0.0, 50), p_roots(50), rtol=1e-15, atol=0)
@@ -206,9 +237,8 @@ def test_nominal_parameters_and_derived_scales():
 
 def test_natural_frequencies_nominal():
     f = natural_frequencies(NOMINAL, 5) / (2 * PI)
-    # β_1 = 2.686 (Table 1) gives 3.795 Hz; the values of shared/data/README.md to their digits
-    assert round(f[0], 3) == 3.795
-    np.testing.assert_allclose(f, [3.795, 10.234, 26.946, 55.159, 93.982], rtol=0, atol=6e-4)
+    # β_1 = 2.686 (Table 1) gives 3.795 Hz; printed to 3 decimals, compared by rounding
+    assert [round(float(x), 3) for x in f] == [3.795, 10.234, 26.946, 55.159, 93.982]
 
 
 # --------------------------------------------------------------------------- transfer functions
@@ -231,15 +261,16 @@ def test_transfer_function_identities():
     p = NOMINAL
     s = S_TEST
     # G_λτ = G_λu/G_τu, G_θτ = G_θu/G_τu (eqs. 29, 39-41); G_Mτ = 1 − I_h s² G_θτ (eq. 7);
-    # T = G_fu − G_λu (eq. 37). Round-off, amplified at |s| -> 0 where G_*u ~ 1/s²
-    # cancel (1e-9 rad/s: relative 1e-16 / (T s)^2 ... kept out of the T check)
+    # T = G_fu − G_λu (eq. 37): identities, so round-off (1e-12 for a few operations)
     np.testing.assert_allclose(G_lambda_tau(p, s), G_lambda_u(p, s) / G_tau_u(p, s), rtol=1e-12, atol=0)
     np.testing.assert_allclose(G_theta_tau(p, s), G_theta_u(p, s) / G_tau_u(p, s), rtol=1e-12, atol=0)
+    # 1 − I_h s² G_θτ cancels where G_Mτ is small (|s| large: 1e-11): absolute round-off ~1e-16
     np.testing.assert_allclose(
         G_root_moment_tau(p, s), 1 - p.hub_inertia * s**2 * G_theta_tau(p, s), rtol=1e-10, atol=1e-15
     )
+    # G_fu and G_λu are both ~3/(ℓε ŝ²) at small |s| and T is their difference: at s = 1e-9
+    # rad/s it would lose 17 digits, so that point is left out
     s_t = s[1:]
-    # G_fu and G_λu are ~3/(ℓε ŝ²) each near 0 and T is their difference: lose |G_fu/T| digits
     np.testing.assert_allclose(T_parallel(p, s_t, K), G_f_u(p, s_t, K) - G_lambda_u(p, s_t), rtol=1e-12, atol=0)
 
 
@@ -307,8 +338,8 @@ def test_even_in_s_conjugate_symmetric_finite_at_large_s():
 
 
 def test_product_forms_with_the_computed_roots():
-    # eqs. 30, 36, 37 (corrected), 39, 41 truncated at N terms at ŝ = 1.3 + 2j: the tail of
-    # Σ log(1 + ŝ²/ω_n²) is ~|ŝ|²/(3 (Nπ)^4 ... ) < 1e-12 for N = 3000 (rtol 1e-9 keeps margin)
+    # eqs. 30, 32, 36, 37 (corrected), 39, 41 truncated at N = 3000 factors at ŝ = 1.3 + 2j: the
+    # tail Σ_{n>N} |ŝ|²/ω_n² ≈ |ŝ|²/(3π⁴N³) ≈ 7e-13 per product (rtol 1e-9 keeps a margin)
     p = NOMINAL
     shat = 1.3 + 2.0j
     s = shat / p.time_scale
@@ -340,7 +371,7 @@ def test_poles_and_residues():
     p = NOMINAL
     res = open_loop_residues(p, 2000)
     omega = res["omega"]
-    np.testing.assert_allclose(omega, natural_frequencies(p, 2000), rtol=1e-15, atol=0)
+    np.testing.assert_allclose(omega, natural_frequencies(p, 2000), rtol=1e-15, atol=0)  # same roots
     # near the pole, f(δ) = (s² + ω_n²) G(s) at s = jω_n (1 + δ) is c_n + a δ + b δ² + ...: the
     # mean over ±δ is even in δ and (4 f(δ) − f(2δ))/3 leaves O(δ⁴); with δ = 3e-5 the remaining
     # error is the cancellation in s² + ω_n², eps/δ ~ 1e-11 (measured <= 2e-10)
@@ -376,22 +407,31 @@ def test_statics_at_the_end_of_a_slow_ramp():
     np.testing.assert_allclose(r["hub_angle"], 0.9 * p.length / (3 * p.EI), rtol=2e-6, atol=0)
     np.testing.assert_allclose(r["contact_force"], 0.9 / p.length, rtol=2e-6, atol=0)
     np.testing.assert_allclose(r["root_moment"], 0.9, rtol=2e-6, atol=0)
-    np.testing.assert_allclose(r["hub_torque"], 0.9, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(r["hub_torque"], 0.9, rtol=1e-15, atol=0)  # the held value, round-off
 
 
 @pytest.fixture(scope="module")
 def raised_cosine_runs():
-    t = np.linspace(0.0, 2.0, 2001)
-    return t, {m: open_loop_response(NOMINAL, raised_cosine, t, modes=m) for m in (25, 50, 100)}
+    # the ramp as 20001 samples (first-order hold, kink at 0.5 s a sample): its response is exact
+    # for every number of modes, so the runs differ by the mode truncation only (the callable path
+    # would leave out the modes its hold grid does not resolve)
+    t = np.linspace(0.0, 2.0, 401)
+    ts = np.linspace(0.0, 2.0, 20001)
+    return t, {m: open_loop_response(NOMINAL, (ts, raised_cosine(ts)), t, modes=m) for m in (25, 50, 100)}
 
 
 def test_raised_cosine_ramp_converges_in_modes(raised_cosine_runs):
-    # brief: converged to 1e-8 of the peak in the number of modes (measured: 2e-11 from 25 to 50,
-    # 3e-13 from 50 to 100, contact force; the others faster)
+    # brief: converged to 1e-8 of the peak in the number of modes (measured, contact force:
+    # 3e-11 from 25 to 100 modes, 5e-12 from 50 to 100; the others faster)
     t, runs = raised_cosine_runs
     for name in CHANNELS:
         assert max_rel(runs[50][name], runs[100][name]) < 1e-8, name
         assert max_rel(runs[25][name], runs[100][name]) < 1e-8, name
+    # the callable path agrees with the 20001 samples to their hold error, h² τ''/12 = 1.5e-8 of
+    # τ, passed through the dynamics (measured 3e-8 to 8e-8 of the peaks)
+    callable_run = open_loop_response(NOMINAL, raised_cosine, t, modes=100)
+    for name in CHANNELS:
+        assert max_rel(callable_run[name], runs[100][name]) < 3e-7, name
     # the response is that of the ramp: peak overshoot of λ above its static 1/ℓ value (not
     # a regression value: a sanity bound, the undamped arm must overshoot)
     assert runs[100]["contact_force"].max() > 0.9 / NOMINAL.length
@@ -404,7 +444,7 @@ def test_hub_equation_holds_in_the_time_domain():
     errors = []
     for h in (2e-4, 1e-4):
         t = np.concatenate([0.1 + h * np.arange(300), 1.0 + h * np.arange(300)])
-        r = open_loop_response(p, raised_cosine, t, modes=100)
+        r = open_loop_response(p, raised_cosine, t, modes=30)  # θ: modes^-11, converged
         lhs, rhs = [], []
         for part in (slice(0, 300), slice(300, 600)):
             th = r["hub_angle"][part]
@@ -496,6 +536,17 @@ def test_closed_loop_poles_solve_eq56_and_none_is_missed(poles):
     assert not np.any(np.abs(shat + 3116.0) < 500.0)
 
 
+def test_closed_loop_finds_a_far_real_pole():
+    # for small k_d the last real zero of χ lies far out, near ŝ = −2a², a* = [1 + √(1 + 2(1−k)² k_p k_d)]
+    # / (2(1−k) k_d) (the balance of ŝ²Q and k_d ŝ R on the negative axis, corrections e^{-a*}, a* = 22;
+    # the O(1/a*) terms left out of the balance: 1e-3 relative); the argument-principle check passes
+    k, kp, kd = 0.5, 10.0, 0.1
+    a = (1 + math.sqrt(1 + 2 * (1 - k) ** 2 * kp * kd)) / (2 * (1 - k) * kd)
+    poles = closed_loop_poles(NOMINAL, k, kp, kd, 20) * NOMINAL.time_scale
+    assert poles[0].imag == 0 and poles[0].real == pytest.approx(-2 * a**2, rel=1e-3)
+    assert np.all(poles[1:].imag > 0)
+
+
 def test_closed_loop_poles_against_the_paper(poles):
     # The paper's values are in rad/s (not ŝ) and come from a truncated model (N ≈ 6): they match
     # the exact imaginary parts to 0.1 % and the first real part to 0.2 %; the real parts of the
@@ -544,7 +595,8 @@ def test_closed_loop_initial_and_final_values(closed_loop_runs):
 
 def test_closed_loop_obeys_the_pd_law_and_the_hub_equation():
     # u = −ℓε (k_p e + k_d T ė), e = f − λ_d (eq. 44 in dimensionless time), and I_h θ'' = u (eq. 9);
-    # derivatives by central differences, error h² (h = 1e-4 s: below 1e-6 of the peaks)
+    # derivatives by central differences, error O(h²): measured 4e-6 and 2e-6 relative at h = 1e-4 s
+    # (abs: u passes near 0 at 1.1 s)
     p = NOMINAL
     h = 1e-4
     t = np.concatenate([0.2 + h * np.arange(-1, 2), 1.1 + h * np.arange(-1, 2)])
@@ -556,16 +608,17 @@ def test_closed_loop_obeys_the_pd_law_and_the_hub_equation():
         assert u == pytest.approx(r["control_input"][i], rel=1e-5, abs=1e-7)
         dd_theta = (r["hub_angle"][i + 1] - 2 * r["hub_angle"][i] + r["hub_angle"][i - 1]) / h**2
         assert p.hub_inertia * dd_theta == pytest.approx(r["control_input"][i], rel=1e-4, abs=1e-6)
+    # the residues of M, τ and u have N_M = N_τ − N_u exactly: round-off (atol near zero crossings)
     np.testing.assert_allclose(r["root_moment"], r["hub_torque"] - r["control_input"], rtol=1e-12, atol=1e-14)
 
 
 def test_closed_loop_bromwich_inversion_agrees_without_residues():
     # λ_d = (1 − e^{-5t})⁴ (a smoother reference, Λ_d ~ s^-5) through H = C/(1 + C G_fu) with
     # C = (k_p + k_d ŝ) ℓε (eq. 46) and the exact G's, by FFT on Re s = 1: aliasing e^{-40} e^{3},
-    # truncation ~|Λ_d| at 1e4 rad/s: negligible; measured 3e-11 of the peaks, 1e-9 allowed
+    # truncation ~|Λ_d| ~ 1.5e4/ω⁵ at 5e3 rad/s: negligible; measured 3e-11 of the peaks, 1e-9 allowed
     p = NOMINAL
     lam = (1.0, [(-4.0, 5.0), (6.0, 10.0), (-4.0, 15.0), (1.0, 20.0)])
-    length, sigma, n = 40.0, 1.0, 2**17
+    length, sigma, n = 40.0, 1.0, 2**16
     s = sigma + 1j * 2 * PI * np.fft.fftfreq(n, d=length / n)
     lam_hat = lam[0] / s + sum(a / (s + r) for a, r in lam[1])
     c = (KP + KD * p.time_scale * s) * p.length * p.eps
@@ -585,7 +638,8 @@ def test_closed_loop_accepts_the_signal_class():
     t = np.array([0.0, 0.5, 1.0])
     a = closed_loop_response(NOMINAL, K, KP, KD, lam, t, poles=20)
     b = closed_loop_response(NOMINAL, K, KP, KD, LIU2016_LAMBDA_D, t, poles=20)
-    np.testing.assert_allclose(a["contact_force"], b["contact_force"], rtol=0, atol=0)
+    np.testing.assert_allclose(a["contact_force"], b["contact_force"], rtol=0, atol=0)  # same numbers
+    # two evaluations of the same sum: round-off (atol for λ_d(0) = 0)
     np.testing.assert_allclose(a["contact_force_reference"], lam(t), rtol=1e-15, atol=1e-15)
 
 

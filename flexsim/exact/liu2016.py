@@ -581,22 +581,27 @@ def _modal_foh(omega: np.ndarray, t_knots: np.ndarray, values: np.ndarray, t_out
     return -values[0] * np.cos(w * t_out[None, :]) / w**2 - _kink_sum(omega, t_knots, jumps, t_out) / w**3
 
 
+#: Largest ω_n h of a mode kept on a hold grid of spacing h: the sawtooth of the hold,
+#: at 2πm/h >= 2.1 ω_n, stays off resonance. Measured on the raised-cosine ramp with
+#: 40 modes: 3e-12 of the peak against 6e-15 with ω_n h <= 1, for a 7 times smaller grid.
+_RESOLVED = 3.0
+
+
 def _modal_callable(
     omega: np.ndarray, res: dict, torque: Callable, t_out: np.ndarray, tau_out: np.ndarray, rtol: float
 ) -> np.ndarray:
     """e_n(t_out) for a callable torque: first-order hold on bisected grids, Richardson-extrapolated.
 
     The base grid holds 0, the output times and 256 uniform intervals over
-    [0, max t]; each level bisects every interval. For a mode resolved by the
-    grid, ω_n h <= 1, the hold error of e_n expands in even powers of the
-    spacing h wherever τ is smooth between base nodes (Euler-Maclaurin for the
+    [0, max t]; each level bisects every interval. The hold error of e_n
+    expands in even powers of the spacing h wherever τ is smooth between base nodes (Euler-Maclaurin for the
     kink sum; the output times being nodes, there are no fractional end
-    offsets), so (4 e(h/2) − e(h))/3 is O(h⁴). A mode with ω_n h > 1 is left
-    out at that level: the hold's sawtooth, of frequencies 2πm/h, would excite
-    it near resonance; its true contribution c_n e_n ~ c_n τ''/ω_n⁴ is tiny
-    for a smooth τ, and the convergence test sees it when it enters. Levels
-    are added until no channel of the extrapolated response changes by more
-    than `rtol` times its peak.
+    offsets), so (4 e(h/2) − e(h))/3 is O(h⁴) for the modes with ω_n h ≪ 1.
+    A mode with ω_n h > 3 is left out at that level: the hold's sawtooth, of
+    frequencies 2πm/h, would excite it near resonance; its true contribution
+    c_n e_n ~ c_n τ''/ω_n⁴ is small for a smooth τ, and the convergence test
+    sees it when it enters. Levels are added until no channel of the
+    extrapolated response changes by more than `rtol` times its peak.
     """
     e_all = np.zeros((omega.size, t_out.size))
     t_end = float(t_out.max()) if t_out.size else 0.0
@@ -608,7 +613,7 @@ def _modal_callable(
     static = np.array([res["static"][name] for name in _OPEN_LOOP_CHANNELS])[:, None] * tau_out[None, :]
     grid, e_prev, y_prev, change = base, None, None, np.inf
     while True:
-        resolved = int(np.count_nonzero(omega * np.diff(grid).max() <= 1.0))
+        resolved = int(np.count_nonzero(omega * np.diff(grid).max() <= _RESOLVED))
         e = _modal_foh(omega[:resolved], grid, _evaluate_callable(torque, grid), t_out)
         if e_prev is not None:
             m = e_prev.shape[0]  # the modes resolved on the coarser grid
@@ -674,21 +679,35 @@ def open_loop_response(
     t
         Output times [s], 1-D, >= the start of the torque.
     modes
-        Number of modes. The truncation error falls like modes^-6 (contact
-        force), ^-8 (root moment), ^-10 (hub angle) for a torque with a
-        continuous first derivative, more slowly for steps and kinks
+        Number of modes. Measured truncation error, relative to the peak: for
+        the raised-cosine ramp (τ'' jumps) it falls like modes^-6.6 (contact
+        force), ^-7.3 (root moment), ^-11 (hub angle), 1e-10 at 20 modes for
+        the contact force; for a step like modes^-2.5, ^-3, ^-7
         (``docs/exact.md``).
     rtol
-        For a callable only: the torque is interpolated by a not-a-knot cubic
-        spline on a uniform grid over [0, max t], whose response is exact; the
-        grid is halved until no channel changes by more than ``rtol`` times its
-        peak (a warning is issued if 2^20 intervals do not get there).
+        For a callable only. The exact response of the first-order hold of
+        τ on a grid holding the output times is computed on bisected grids and
+        Richardson-extrapolated in the spacing h until no channel changes by
+        more than ``rtol`` times its peak (a warning is issued if 2^21
+        intervals do not get there). Modes with ω_n h > 3 on the finest grid
+        are left out (the hold would excite them near resonance); those that
+        matter above ``rtol`` enter as the grid is refined. A torque with
+        kinks is better given as samples with the kinks among them.
 
     Returns
     -------
     dict
         ``"time"`` [s], ``"hub_torque"`` [N m], ``"hub_angle"`` [rad],
-        ``"contact_force"`` [N], ``"root_moment"`` [N m], each of the shape of `t`.
+        ``"contact_force"`` [N], ``"root_moment"`` [N m], each shape (n,)
+        for n output times.
+
+    Notes
+    -----
+    For samples (first-order hold) e_n is exact:
+    e_n = −τ_0 cos(ω_n t)/ω_n² − Σ_k Δm_k sin(ω_n (t − t_k))/ω_n³, with Δm_k
+    the jumps of slope at the sample times, summed for all modes at once as a
+    cumulative sum of Δm_k e^{−jω_n t_k}. It is well conditioned: no
+    difference of large numbers and no step-by-step recurrence.
 
     Examples
     --------
@@ -761,10 +780,11 @@ def _check_gains(k: float, kp: float, kd: float) -> tuple[float, float, float]:
 
 
 def _chi(shat: np.ndarray, k: float, kp: float, kd: float, derivative: bool = False):
-    """Characteristic function of eq. 47 times ŝ²Q/(...): χ = ŝ² Q + 3 (k_p + k_d ŝ)(k Z + (1 − k) R).
+    """χ = ŝ² Q + 3 (k_p + k_d ŝ)(k Z + (1 − k) R), the characteristic function of the loop.
 
-    Its zeros are those of eq. 56 (χ = eq. 56 / (2jβ ... ) up to the factor e^{−μ}
-    common to the values returned). Returns χ (and dχ/dŝ) and the beam functions.
+    χ = (ℓεŝ²Q/3)(1 + (k_p + k_d ŝ) ℓε G_fu) (eq. 47), and the left side of
+    eq. 56 is (2β/3) χ; entire in ŝ, χ(0) = 3k_p. Returns χ (and dχ/dŝ) and
+    the beam functions, all times the factor e^{−μ} of :func:`_beam`.
     """
     f = _beam(shat, derivatives=derivative)
     a = k * f["Z"] + (1.0 - k) * f["R"]
@@ -828,10 +848,11 @@ def closed_loop_poles(params: ConstrainedArmParameters, k: float, kp: float, kd:
     the zeros of G_fu. The real poles are bracketed by a scan of the negative
     real axis out to beyond an asymptotic bound (``_real_zeros``) and solved
     with brentq: for small k_d one of them lies far out (e.g. ŝ = −989.8 for
-    k = 0.5, k_p = 10, k_d = 0.1), where no truncated polynomial sees it. The truncated polynomial also has a large negative real
-    root near −3k_d Π(ω_βn/ω_αn)², which grows without bound with the number
-    of modes and is not a zero of χ (the paper's −10302.250 is this root);
-    it is not used. The paper lists its poles in rad/s although it writes ŝ.
+    k = 0.5, k_p = 10, k_d = 0.1), where no truncated polynomial sees it.
+    The truncated polynomial also has a large negative real root near
+    −3k_d Π(ω_βn/ω_αn)², which grows without bound with the number of modes
+    and is not a zero of χ (the paper's −10302.250 is this root); it is not
+    used. The paper lists its poles in rad/s although it writes ŝ.
     The result is checked by the argument principle on a circle between the
     last pole returned and the next.
 
@@ -990,8 +1011,8 @@ def closed_loop_response(
     t
         Output times [s], >= 0.
     poles
-        Number of closed-loop poles with Im s >= 0 (each complex one stands
-        for a conjugate pair) summed.
+        Number of closed-loop poles with Im s >= 0 summed (a complex one with
+        its conjugate), in the order of :func:`closed_loop_poles`.
 
     Returns
     -------
@@ -999,13 +1020,15 @@ def closed_loop_response(
         ``"time"`` [s], ``"contact_force"`` λ [N], ``"virtual_contact_force"``
         f [N], ``"hub_angle"`` θ [rad], ``"hub_torque"`` τ [N m],
         ``"control_input"`` u [N m], ``"root_moment"`` EI v_xx(0) = τ − u [N m],
-        ``"contact_force_reference"`` λ_d [N]; each of the shape of `t`.
+        ``"contact_force_reference"`` λ_d [N]; each shape (n,) for n output times.
 
     Notes
     -----
     The residues at a pole s_i are N_y(ŝ_i) Λ_d(s_i) e^{s_i t} / (T χ'(ŝ_i)),
-    with the analytic χ'; with Λ_d ~ 1/s³ (eq. 58: λ_d(0) = λ_d'(0) = 0) the
-    series converges like poles^-5 for λ (measured, ``docs/exact.md``).
+    with the analytic χ'. With Λ_d ~ 1/s³ (eq. 58: λ_d(0) = λ_d'(0) = 0) the
+    series converges like poles^-5.5 for λ and f, ^-6 for the root moment,
+    ^-7 for θ, ^-3 for τ and u, whose transfer functions from λ_d grow like
+    |s|^½ (measured, ``docs/exact.md``).
     """
     params = _check_params(params)
     k, kp, kd = _check_gains(k, kp, kd)
@@ -1017,6 +1040,9 @@ def closed_loop_response(
         raise ValueError(f"t must be >= 0 (the loop is at rest before); got min {t_out.min()!r}")
     big_t = params.time_scale
     s_poles = closed_loop_poles(params, k, kp, kd, poles)
+    for _, r in terms:
+        if np.any(np.abs(s_poles + r) <= 1e-9 * r):
+            raise ValueError(f"lambda_d: the rate {r!r} [1/s] is (minus) a closed-loop pole; the residues need simple poles")
     shat = s_poles * big_t
     chi, dchi, f = _chi(shat, k, kp, kd, derivative=True)
     numerators = _closed_loop_numerators(params, shat, k, kp, kd, f)
