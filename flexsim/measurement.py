@@ -489,10 +489,22 @@ def _read_hdf5(path: Path, where: str) -> Measurement:
         ) from None
 
 
+class MeasurementWarning(UserWarning):
+    """A measurement file holds something the format does not define; it is ignored."""
+
+
 def _check_known(where: str, place: str, kind: str, names: Iterable[str], known: tuple[str, ...]) -> None:
+    """Warn about (and ignore) attributes and members that the format does not define.
+
+    The format prescribes which faults are errors (unknown format or version,
+    bad time, lengths, non-finite values, unknown channels, missing units);
+    an extra attribute is none of them, so it is reported, not rejected.
+    """
+    import warnings
+
     for name in names:
         if name not in known:
-            raise _fail(where, place, _unknown(kind, name, known))
+            warnings.warn(f"{where}: {place}: {_unknown(kind, name, known)}; ignored", MeasurementWarning, stacklevel=4)
 
 
 def _from_hdf5(f: h5py.File, where: str) -> Measurement:
@@ -636,9 +648,12 @@ def _csv_metadata(lines: list[str], where: str) -> tuple[dict[str, tuple[str, in
 def _check_csv_key(where: str, number: int, key: str) -> None:
     if key in _ROOT_KEYS or (key.startswith(_CSV_PREFIXES) and key.partition(".")[2]):
         return
+    import warnings
+
     allowed = list(_ROOT_KEYS) + [f"{prefix}<name>" for prefix in _CSV_PREFIXES]
     near = _did_you_mean(key, list(_ROOT_KEYS) + [p.rstrip(".") for p in _CSV_PREFIXES])
-    raise _fail(where, f"line {number}", f"unknown key {key!r}; known: {', '.join(allowed)}{near}")
+    warnings.warn(f"{where}: line {number}: unknown key {key!r}; known: {', '.join(allowed)}{near}; ignored",
+                  MeasurementWarning, stacklevel=4)
 
 
 def _csv_columns(header: str, number: int, where: str) -> list[tuple[str, str]]:

@@ -392,8 +392,6 @@ H5_FAULTS = [
     (_set("attrs", "arm", "two_links"), r"arm: unknown arm 'two_links'; known: .*; did you mean 'two_link'\?", "arm-unknown"),
     (_set("attrs", "initial_state", "moving"), r"initial_state: 'moving' is not allowed; expected one of 'rest', 'equilibrium'", "initial-state"),
     (_set("attrs", "input_hold", "cubic"), r"input_hold: 'cubic' is not allowed; expected one of 'linear', 'zero_order'", "input-hold"),
-    (_set("attrs", "sample_rate", 2000.0), r"/: unknown root attribute 'sample_rate'; known: 'format'", "root-attr-unknown"),
-    (_set("extra", {"notes": [1.0]}), r"/: unknown member 'notes'; known: 'time', 'channels', 'parameters'", "root-member-unknown"),
     (_set("time", None), r"time: missing; expected dataset /time", "time-missing"),
     (_set("time", np.array([], dtype=float)), r"time: has 0 sample\(s\); a measurement needs at least 2", "time-empty"),
     (_set("time", np.zeros((4, 1))), r"time: has shape \(4, 1\); expected 1-D", "time-2d"),
@@ -415,7 +413,6 @@ H5_FAULTS = [
     (_set("channels", "hub_angle", 1, "role", "sensor"), r"channel hub_angle: role: 'sensor' is not allowed; expected one of 'input', 'output'", "role"),
     (_set("channels", "hub_angle", 1, "noise_std", -1.0), r"channel hub_angle: noise_std: is -1.0; expected a finite value >= 0", "noise-negative"),
     (_set("channels", "hub_angle", 1, "noise_std", "small"), r"channel hub_angle: noise_std: 'small' is not a number", "noise-text"),
-    (_set("channels", "hub_angle", 1, "scale", 2.0), r"channel hub_angle: unknown attribute 'scale'; known: 'unit', 'role', 'noise_std'", "channel-attr-unknown"),
     (_set("parameters", "link.E", 2.0), r"parameter link.E: unknown parameter name for arm 'constrained_single_link': 'link.E'; known: 'link.length', 'link.mass_per_length', 'link.EI', 'hub.inertia'; did you mean 'link.EI'\?", "parameter-unknown"),
     (_set("parameters", "link.EI", "stiff"), r"parameter link.EI: 'stiff' is not a number", "parameter-text"),
 ]
@@ -463,8 +460,6 @@ CSV_FAULTS = [
     ("arm = constrained_single_link", "arm = constrained_single_lnk", r"arm: unknown arm .*did you mean 'constrained_single_link'\?", "arm-unknown"),
     ("# role", "# initial_state = moving\n# role", r"initial_state: 'moving' is not allowed", "initial-state"),
     ("# role", "# input_hold = spline\n# role", r"input_hold: 'spline' is not allowed; expected one of 'linear', 'zero_order'", "input-hold"),
-    ("# role", "# sample_rate = 2000\n# role", r"line 5: unknown key 'sample_rate'; known: format, format_version, arm, description", "key-unknown"),
-    ("# role", "# input_hod = linear\n# role", r"line 5: unknown key 'input_hod'; .*did you mean 'input_hold'\?", "key-typo"),
     ("# role", "# a free comment\n# role", r"line 5: '# a free comment' is not '# key = value'", "not-key-value"),
     ("# role", "# arm = two_link\n# role", r"line 5: key 'arm' repeated \(first on line 3\)", "key-repeated"),
     ("0.002,1.0,0.5", "0.0005,1.0,0.5", r"time: not strictly increasing at index 2", "time-decreasing"),
@@ -509,3 +504,38 @@ def test_csv_valid_and_defaults(tmp_path):
     assert (m.initial_state, m.input_hold, m.inputs, m.outputs) == ("rest", "linear", ["hub_torque"], ["hub_angle"])
     assert m.parameters == {"link.EI": 2.9046} and m.channels["hub_angle"].noise_std == 1e-5
     np.testing.assert_array_equal(m.values("hub_torque"), [0.0, 0.5, 1.0])
+
+
+
+# Extra attributes, members and CSV keys are not among the faults the format prescribes:
+# the reader warns (MeasurementWarning) and ignores them, so a lab file with additions still reads.
+EXTRAS_HDF5 = [
+    (_set("attrs", "sample_rate", 2000.0), r"/: unknown root attribute 'sample_rate'; known: 'format'", "root-attr-unknown"),
+    (_set("extra", {"notes": [1.0]}), r"/: unknown member 'notes'; known: 'time', 'channels', 'parameters'", "root-member-unknown"),
+    (_set("channels", "hub_angle", 1, "scale", 2.0), r"channel hub_angle: unknown attribute 'scale'; known: 'unit', 'role', 'noise_std'", "channel-attr-unknown"),
+]
+
+
+@pytest.mark.parametrize("spoil,match", [c[:2] for c in EXTRAS_HDF5], ids=[c[2] for c in EXTRAS_HDF5])
+def test_warns_about_hdf5_extras(tmp_path, spoil, match):
+    layout = h5_layout()
+    spoil(layout)
+    path = write_h5_layout(tmp_path / "extra.h5", layout)
+    with pytest.warns(M.MeasurementWarning, match=match):
+        m = M.read(path)
+    assert m.channels["hub_angle"].unit == "rad"
+
+
+EXTRAS_CSV = [
+    ("# role", "# sample_rate = 2000\n# role", r"line 5: unknown key 'sample_rate'; known: format, format_version, arm, description", "key-unknown"),
+    ("# role", "# input_hod = linear\n# role", r"line 5: unknown key 'input_hod'; .*did you mean 'input_hold'\?", "key-typo"),
+]
+
+
+@pytest.mark.parametrize("old,new,match", [c[:3] for c in EXTRAS_CSV], ids=[c[3] for c in EXTRAS_CSV])
+def test_warns_about_csv_extras(tmp_path, old, new, match):
+    path = tmp_path / "extra.csv"
+    path.write_text(VALID_CSV.replace(old, new))
+    with pytest.warns(M.MeasurementWarning, match=match):
+        m = M.read(path)
+    assert m.input_hold == "linear"
