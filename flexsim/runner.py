@@ -80,15 +80,16 @@ def run(sc: scenario_mod.Scenario, progress=None) -> Result:
     model = modelfile.build(sc.model)
     signals = scenario_mod.signals(sc)
     controller_info = {}
-    if sc.controller:
+    solver = sc.solver
+    if sc.controller and solver["backend"] == "custom":
         from .controllers import close_loop
 
         model, signals, controller_info = close_loop(model, sc.controller, signals, sc)
-    solver = sc.solver
     if solver["backend"] != "custom":
         from .integrators.exudyn import run_scenario
 
         result = run_scenario(sc, progress=progress)
+        controller_info = result.metadata.get("controller", {})
     else:
         q0, v0, z0 = initial_state(model, sc)
         init = model.info.get("controller_initializer")

@@ -45,6 +45,7 @@ def get_controller(key) -> type:
 
 from .liu2016 import PassivePD, PassivePDBeamCompensator, RootMomentInput  # noqa: E402
 from .pd import HubPD  # noqa: E402
+from . import damaren1998  # noqa: E402,F401  (registers rigid_inverse_dynamics, mu_tip_pd)
 
 for _cls in (RootMomentInput, PassivePD, PassivePDBeamCompensator, HubPD):
     register_controller(_cls)

@@ -101,15 +101,19 @@ class RigidInverseDynamics(Controller):
 
     def __init__(self, params: dict[str, float]) -> None:
         super().__init__({p.name: p.default for p in self.parameters} | dict(params))
-        self._props_key = None
+        self._cache: dict = {}
+
+    def _cached(self, what: str, params: dict, make):
+        # the backend passes the same params dict at every step: compute once per dict
+        entry = self._cache.get(what)
+        if entry is None or entry[0] is not params:
+            entry = (params, make())
+            self._cache[what] = entry
+        return entry[1]
 
     def props(self, params: dict) -> kinematics.TwoLinkProperties:
         """The rigid arm's mass properties, from the plant parameters in ``params`` (cached)."""
-        key = tuple(sorted((k, v) for k, v in params.items() if "." in k))
-        if key != self._props_key:
-            self._props = kinematics.TwoLinkProperties.from_params(params)
-            self._props_key = key
-        return self._props
+        return self._cached("props", params, lambda: kinematics.TwoLinkProperties.from_params(params))
 
     def trajectory(self, t: float, params: dict):
         """(θ_n, θ_n', θ_n'') as arrays shape (2,), and ρ_d, ρ_d' [m, m/s] of the rigid arm."""
@@ -121,14 +125,19 @@ class RigidInverseDynamics(Controller):
         rho_d_rate = kinematics.jacobian(props, theta) @ rate
         return theta, rate, accel, rho_d, rho_d_rate
 
+    def _inverse_dynamics(self, props, theta, rate, accel) -> np.ndarray:
+        # kinematics.inverse_dynamics for one point: M θ'' + h, without its einsum, which costs
+        # ~0.1 ms per call at this size (the controller runs at every step)
+        return kinematics.mass_matrix(props, theta) @ accel + kinematics.coriolis(props, theta, rate)
+
     def feedforward(self, t: float, params: dict) -> np.ndarray:
-        """τ_inv(t) [N m], shape (2,)."""
+        """τ_inv(t) [N m], shape (2,): :func:`flexsim.kinematics.inverse_dynamics` along θ_n(t)."""
         theta, rate, accel, _, _ = self.trajectory(t, params)
-        return kinematics.inverse_dynamics(self.props(params), theta, rate, accel)
+        return self._inverse_dynamics(self.props(params), theta, rate, accel)
 
     def output(self, t: float, xc: np.ndarray, y: dict, params: dict) -> dict:
         theta, rate, accel, rho_d, _ = self.trajectory(t, params)
-        tau = kinematics.inverse_dynamics(self.props(params), theta, rate, accel)
+        tau = self._inverse_dynamics(self.props(params), theta, rate, accel)
         return {"joint_torque_1": tau[0], "joint_torque_2": tau[1],
                 "tip_x_reference": rho_d[0], "tip_y_reference": rho_d[1]}
 
@@ -152,9 +161,13 @@ class MuTipPD(RigidInverseDynamics):
 
     def gains(self, params: dict) -> tuple[np.ndarray, np.ndarray]:
         """(K_p, K_d), shape (2, 2) each, from M_θθ(θ_d, 0) of the rigid arm."""
-        theta_d = float(params["theta_d"])
-        M = kinematics.mass_matrix(self.props(params), np.array([theta_d, theta_d]))
-        return float(params["omega_p"]) ** 2 * M, float(params["omega_d"]) * M
+
+        def make():
+            theta_d = float(params["theta_d"])
+            M = kinematics.mass_matrix(self.props(params), np.array([theta_d, theta_d]))
+            return float(params["omega_p"]) ** 2 * M, float(params["omega_d"]) * M
+
+        return self._cached("gains", params, make)
 
     def mu_tip(self, y: dict, params: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(ρ_μ, ρ_μ', J_θ(θ, 0)) from the measured tip and joints (eq. 39's approximations)."""
@@ -171,7 +184,7 @@ class MuTipPD(RigidInverseDynamics):
 
     def output(self, t: float, xc: np.ndarray, y: dict, params: dict) -> dict:
         theta, rate, accel, rho_d, rho_d_rate = self.trajectory(t, params)
-        tau = kinematics.inverse_dynamics(self.props(params), theta, rate, accel)
+        tau = self._inverse_dynamics(self.props(params), theta, rate, accel)
         rho_mu, rho_mu_rate, J = self.mu_tip(y, params)
         Kp, Kd = self.gains(params)
         tau = tau - J.T @ (Kd @ (rho_mu_rate - rho_d_rate) + Kp @ (rho_mu - rho_d))
