@@ -76,3 +76,13 @@ def test_controller_table_errors(tmp_path):
         path.write_text(text.replace(old, new))
         with pytest.raises(ScenarioError, match=match):
             scenario.load(path)
+
+
+@pytest.mark.parametrize("kind", ["controllers", "integrators", "arms"])
+def test_list_command(capsys, kind):
+    from flexsim.cli import main
+
+    assert main(["list", kind]) == 0
+    out = capsys.readouterr().out
+    expected = {"controllers": "passive_pd", "integrators": "hht_alpha", "arms": "two_link"}[kind]
+    assert expected in out
