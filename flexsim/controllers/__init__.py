@@ -128,7 +128,8 @@ def close_loop(model, table: dict, signals: dict, scenario) -> tuple:
     else:
         real = ctrl.realization(model)
         if real is None:
-            raise PluginError(f"controller {cls.name!r} has no linear realization; the custom backend needs one")
+            raise PluginError(f"controller {cls.name!r} has no linear realization, which the custom backend needs; "
+                              "run it with solver.backend = \"exudyn\"")
         closed = close_loop_linear(model, real)
         states = list(real.state_names)
     sig = {name: s for name, s in signals.items() if name in closed.inputs}
