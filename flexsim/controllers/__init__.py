@@ -17,30 +17,13 @@ import numpy as np
 
 from ..errors import PluginError, ScenarioError, located
 from ..modelfile import nearest
+from ..registry import Registry
 from .base import Controller, LinearRealization, close_loop_linear
 
-CONTROLLERS: dict[str, type] = {}
-
-
-def register_controller(cls: type) -> type:
-    """Class decorator: store ``cls`` in CONTROLLERS under ``cls.name``; duplicates are rejected."""
-    name = getattr(cls, "name", "")
-    if not name:
-        raise PluginError(f"controller class {cls.__name__} has no 'name'")
-    if name in CONTROLLERS and CONTROLLERS[name] is not cls:
-        raise PluginError(f"controller name {name!r} is registered twice ({CONTROLLERS[name].__name__}, {cls.__name__})")
-    CONTROLLERS[name] = cls
-    return cls
-
-
-def get_controller(key) -> type:
-    """A controller class by registry key, or the class itself."""
-    if isinstance(key, type):
-        return key
-    try:
-        return CONTROLLERS[key]
-    except KeyError:
-        raise PluginError(f"controller must be one of {sorted(CONTROLLERS)}; got {key!r}{nearest(str(key), CONTROLLERS)}") from None
+#: registry key -> controller class
+CONTROLLERS = Registry("controller")
+register_controller = CONTROLLERS.register
+get_controller = CONTROLLERS.lookup
 
 
 from .liu2016 import PassivePD, PassivePDBeamCompensator, RootMomentInput  # noqa: E402

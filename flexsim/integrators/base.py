@@ -14,33 +14,15 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import PluginError
+from ..registry import Registry
 
 #: r(t) -> inputs; for t of shape (k,) returns shape (k, n_r)
 InputFunction = Callable[[np.ndarray], np.ndarray]
 
-INTEGRATORS: dict[str, type] = {}
-
-
-def register_integrator(cls: type) -> type:
-    """Class decorator: store ``cls`` in INTEGRATORS under ``cls.name`` (duplicates rejected)."""
-    name = getattr(cls, "name", None)
-    if not name:
-        raise PluginError(f"integrator class {cls.__name__} has no 'name' attribute")
-    if name in INTEGRATORS and INTEGRATORS[name] is not cls:
-        raise PluginError(f"integrator name {name!r} is registered twice ({INTEGRATORS[name].__name__}, {cls.__name__})")
-    INTEGRATORS[name] = cls
-    return cls
-
-
-def get_integrator(key) -> type:
-    """Look an integrator up by registry key or return the class itself."""
-    if isinstance(key, type):
-        return key
-    try:
-        return INTEGRATORS[key]
-    except KeyError:
-        raise PluginError(f"integrator must be one of {sorted(INTEGRATORS)}; got {key!r}") from None
+#: registry key -> integrator class
+INTEGRATORS = Registry("integrator")
+register_integrator = INTEGRATORS.register
+get_integrator = INTEGRATORS.lookup
 
 
 @dataclass
