@@ -361,14 +361,53 @@ class NewmarkFamily:
                 "use a smaller solver.dt or the average-acceleration Newmark scheme"
             )
 
+    def _lifting(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(L, L_r, E): s = L x + L_r r for x = (q, v, z) with consistent (a, mu, z'), and x = E s.
+
+        With the equations collocated at t_{n+1} (alpha = 0) every step leaves
+        (a, mu, z') consistent with (q, v, z, r), so the step map acts on x alone.
+        """
+        b = self.blocks
+        n2, m, n1 = self.sizes
+        mp = self.m_pos
+        nr = self.model.nr
+        A0 = np.block([[b.M, -b.F_mu], [b.G, np.zeros((mp, m))], [b.H_a, b.H_mu]])
+        lu = la.lu_factor(A0)
+        nx = 2 * n2 + n1
+        # right-hand sides for unit q, v, z (columns of x) and unit r
+        top_x = np.hstack([-b.K, -b.C, b.F_z])
+        alg_x = np.hstack([-b.H_q, np.zeros((self.model.m_alg, n2)), -b.H_z])
+        sol_x = la.lu_solve(lu, np.vstack([top_x, np.zeros((mp, nx)), alg_x]))
+        sol_r = la.lu_solve(lu, np.vstack([b.B, np.zeros((mp, nr)), b.H_r]))
+        a_x, mu_x = sol_x[:n2], sol_x[n2:]
+        a_r, mu_r = sol_r[:n2], sol_r[n2:]
+        zdot_x = np.hstack([b.A_zq, b.A_zv, b.A_z]) + b.A_za @ a_x + b.A_zmu @ mu_x
+        zdot_r = b.B_z + b.A_za @ a_r + b.A_zmu @ mu_r
+        eye_q = np.hstack([np.eye(n2), np.zeros((n2, n2 + n1))])
+        eye_v = np.hstack([np.zeros((n2, n2)), np.eye(n2), np.zeros((n2, n1))])
+        eye_z = np.hstack([np.zeros((n1, 2 * n2)), np.eye(n1)])
+        L = np.vstack([eye_q, eye_v, a_x, mu_x, eye_z, zdot_x])
+        L_r = np.vstack([np.zeros((2 * n2, nr)), a_r, mu_r, np.zeros((n1, nr)), zdot_r])
+        sl = self._slices()
+        keep = np.concatenate([np.arange(sl[0].start, sl[1].stop), np.arange(sl[4].start, sl[4].stop)])
+        E = np.zeros((nx, self.state.size))
+        E[np.arange(nx), keep] = 1.0
+        return L, L_r, E
+
     def _run_linear(self, n_steps, R, every, states, progress) -> None:
         P, Q0, Q1 = self.linear_step_matrices()
+        lift = None
+        if self.alpha == 0.0:
+            L, L_r, E = self._lifting()
+            P, Q0, Q1 = E @ P @ L, E @ (P @ L_r + Q0), E @ Q1
+            lift = (L, L_r, E)
         self._check_stable(P)
-        s = self.state.copy()
-        states[0] = s
+        s = self.state.copy() if lift is None else lift[2] @ self.state
+        states[0] = self.state
         chunk = 2048
         last = _time.perf_counter()
         row = 1
+        rows: list[tuple[int, int]] = []  # (row in states, step index) of lifted rows
         for start in range(0, n_steps, chunk):
             stop = min(start + chunk, n_steps)
             W = R[start:stop] @ Q0.T + R[start + 1 : stop + 1] @ Q1.T
@@ -376,7 +415,11 @@ class NewmarkFamily:
                 s = P @ s + W[j]
                 k = start + j + 1
                 if k % every == 0:
-                    states[row] = s
+                    if lift is None:
+                        states[row] = s
+                    else:
+                        states[row, : s.size] = s
+                        rows.append((row, k))
                     row += 1
             if not np.all(np.isfinite(s)):
                 self.status = "failed"
@@ -385,6 +428,15 @@ class NewmarkFamily:
             if progress is not None and _time.perf_counter() - last > 0.5:
                 progress(stop / n_steps, self.t + stop * self.h)
                 last = _time.perf_counter()
+        if lift is not None and rows:
+            L, L_r, _ = lift
+            idx = np.array([r for r, _ in rows])
+            ks = np.array([k for _, k in rows])
+            x = states[idx, : s.size].copy()
+            states[idx] = x @ L.T + R[ks] @ L_r.T
+            s = L @ s + L_r @ R[-1]
+        elif lift is not None:
+            s = lift[0] @ s + lift[1] @ R[-1]
         self.state = s
         self.t = self.t + n_steps * self.h
         self.r_now = R[-1]
