@@ -4,6 +4,6 @@ Each module has ``add_parser(subparsers)`` which registers the command and
 sets ``func(args) -> int``.
 """
 
-from . import converge, export, info, listing, modes, plot, poles, run, sweep
+from . import compare, converge, diagnose, export, info, listing, modes, plot, poles, run, sweep
 
-COMMANDS = [modes, converge, run, plot, info, export, poles, sweep, listing]
+COMMANDS = [modes, converge, run, plot, info, export, poles, sweep, compare, diagnose, listing]

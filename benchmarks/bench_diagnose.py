@@ -1,0 +1,143 @@
+"""Wall time and accuracy of ``flexsim diagnose`` on full-size runs (issue 6: 3 s at 2 kHz in under 60 s).
+
+Run by hand::
+
+    .venv/bin/python benchmarks/bench_diagnose.py                 # the example file, then one study
+    .venv/bin/python benchmarks/bench_diagnose.py --seeds 3       # three random values per effect
+    .venv/bin/python benchmarks/bench_diagnose.py --example-only
+
+Part 1 times the whole command ``flexsim diagnose models/liu2016.toml shared/data/example_damped.h5 -o
+REPORT`` (converged mesh, mode identification, report written) with one and with two worker processes.
+
+Part 2 is the study the tests make at small size, at full size: the example's commanded torque (3 s at
+2 kHz: ramp, hold, 2-200 Hz chirp), its noise levels, each hidden effect at a random value (seeded) inside
+the range where it is visible, the data synthesized on 64 elements and diagnosed from models/liu2016.toml
+(32 elements, refined by diagnose until the replay is converged): verdict, recovered parameter, error of
+the model with the effect applied (x noise) and wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from flexsim import measurement as measurement_mod  # noqa: E402
+from flexsim import modelfile  # noqa: E402
+from flexsim.arms import ARMS  # noqa: E402
+from flexsim.diagnose import diagnose  # noqa: E402
+from flexsim.effects import apply_effects  # noqa: E402
+from flexsim.replay import blas_threads, synthesize  # noqa: E402
+
+EXAMPLE = REPO.parent / "shared" / "data" / "example_damped.h5"
+MODEL = REPO / "models" / "liu2016.toml"
+
+
+def part1() -> None:
+    import contextlib
+    import io
+
+    from flexsim.commands import diagnose as command
+
+    print("Part 1: flexsim diagnose models/liu2016.toml shared/data/example_damped.h5 -o REPORT (whole command)")
+    for jobs in (1, 2):
+        parser = argparse.ArgumentParser()
+        command.add_parser(parser.add_subparsers())
+        with tempfile.TemporaryDirectory() as tmp:
+            args = parser.parse_args(["diagnose", str(MODEL), str(EXAMPLE), "-o", str(Path(tmp) / "report"),
+                                      "--quiet", "--jobs", str(jobs)])
+            out = io.StringIO()
+            t0 = time.perf_counter()
+            with contextlib.redirect_stdout(out):
+                command.run(args)
+            wall = time.perf_counter() - t0
+        lines = out.getvalue().splitlines()
+        print(f"  {jobs} worker process(es): {wall:6.1f} s  {lines[0]}; {lines[1].strip()}")
+
+
+def example_torque():
+    m = measurement_mod.read(EXAMPLE)
+    return m.time, m.channels["hub_torque"].values, {n: m.channels[n].noise_std for n in m.outputs}
+
+
+def hidden_cases(rng):
+    def lu(lo, hi):
+        return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+    def factor():
+        return float(1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(0.05, 0.25))
+
+    return [
+        ("none", {}, None),
+        ("kelvin_voigt_damping", {"c": lu(3e-4, 5e-3)}, "c"),
+        ("hub_viscous_friction", {"b": lu(3e-3, 5e-2)}, "b"),
+        ("hub_coulomb_friction", {"torque": lu(3e-3, 5e-2)}, "torque"),
+        ("contact_compliance", {"stiffness": lu(300.0, 3e4)}, "stiffness"),
+        ("tip_rotary_inertia", {"inertia": lu(5e-4, 1e-2)}, "inertia"),
+        ("actuator_lag", {"time_constant": lu(3e-4, 5e-3)}, "time_constant"),
+        ("sensor_gain", {"gain": factor(), "channel": str(rng.choice(["hub_angle", "contact_force", "root_moment"]))},
+         "gain"),
+        ("parameter:hub.inertia", {"value": 0.01 * factor()}, "value"),
+        ("parameter:link.EI", {"value": 2.9046 * factor()}, "value"),
+        ("parameter:link.mass_per_length", {"value": 0.405 * factor()}, "value"),
+    ]
+
+
+def part2(seeds: int, only: list[str] | None) -> None:
+    spec = modelfile.load(MODEL)
+    t, tau, noise = example_torque()
+    print(f"\nPart 2: hidden effects, {t.size} samples ({t[-1]:.3g} s), data on 64 elements, model {spec.name} "
+          f"({spec.elements} elements, refined by diagnose)")
+    print(f"  {'hidden effect':32s} {'value':>12s} {'verdict':32s} {'recovered':>10s} {'after [x noise]':>22s} {'wall':>6s}")
+    failures = 0
+    for seed in range(seeds):
+        rng = np.random.default_rng(1000 + seed)
+        for name, values, key in hidden_cases(rng):
+            if only and name not in only:
+                continue
+            true = ARMS[spec.arm].build(spec.params, 64)
+            if name != "none":
+                true = apply_effects(true, [{"name": name, **values}])
+            with blas_threads(1):
+                m = synthesize(true, t, {"hub_torque": tau}, noise, seed=seed)
+            t0 = time.perf_counter()
+            d = diagnose(spec, m)
+            wall = time.perf_counter() - t0
+            ok = d.verdict == name
+            rec = ""
+            if key and ok:
+                err = d.winner.parameters[key] / values[key] - 1.0
+                rec = f"{100 * err:+.3f} %"
+                ok = abs(err) <= 0.10
+            after = ", ".join(f"{c.error_noise:.2f}" for c in d.final.channels.values()) if d.final else "-"
+            if d.final is not None:
+                ok = ok and all(c.error_noise <= 1.5 for c in d.final.channels.values())
+            failures += not ok
+            shown = f"{values[key]:.4g}" if key else "-"
+            print(f"  {name:32s} {shown:>12s} {d.verdict:32s} {rec:>10s} {after:>22s} {wall:5.1f}s{'' if ok else '  <-- FAIL'}",
+                  flush=True)
+    print(f"  {failures} failure(s)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=1, help="random values per effect (default 1)")
+    parser.add_argument("--example-only", action="store_true", help="part 1 only")
+    parser.add_argument("--study-only", action="store_true", help="part 2 only")
+    parser.add_argument("--effects", help="comma-separated hidden effects of part 2 (default: all)")
+    args = parser.parse_args()
+    if not args.study_only:
+        part1()
+    if not args.example_only:
+        part2(args.seeds, args.effects.split(",") if args.effects else None)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,215 @@
+"""Replay: exact discretization, against closed forms, Newmark refinement and the example measurement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flexsim.arms import ARMS
+from flexsim.effects import apply_effects
+from flexsim.errors import FlexsimError
+from flexsim.measurement import Channel, Measurement, read
+from flexsim.replay import (
+    blas_threads,
+    converged_replay,
+    discretize,
+    linear_response,
+    replay,
+    simulate_outputs,
+    state_space,
+    synthesize,
+)
+from flexsim.simulate import simulate
+from flexsim.statics import static_outputs
+
+PARAMS = {"link.length": 0.9, "link.mass_per_length": 0.405, "link.EI": 2.9046, "hub.inertia": 0.01}
+OUTPUTS = ["hub_angle", "contact_force", "root_moment"]
+
+
+def arm(n: int = 6):
+    return ARMS["constrained_single_link"].build(PARAMS, n)
+
+
+def rms(x):
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def torque(t):
+    return 0.5 * np.sin(2 * np.pi * 7 * t) * np.minimum(t / 0.05, 1.0) + 0.1 * np.sin(2 * np.pi * 43 * t)
+
+
+def measurement_of(t, tau, hold="linear", initial="rest"):
+    zeros = np.zeros_like(t)
+    return Measurement(time=t, channels={"hub_torque": Channel("hub_torque", tau, "N m", "input"),
+                                         **{n: Channel(n, zeros, u, "output") for n, u in
+                                            (("hub_angle", "rad"), ("contact_force", "N"), ("root_moment", "N m"))}},
+                       arm="constrained_single_link", input_hold=hold, initial_state=initial)
+
+
+@pytest.mark.parametrize("lam", [-3.0, -400.0, 2.0j - 0.5], ids=["slow", "stiff", "oscillatory"])
+def test_discretize_closed_form(lam):
+    """Scalar x' = λx + u: ZOH G = (e^{λh} − 1)/λ; FOH G1 = (e^{λh} − 1 − λh)/(λ²h), G0 = ZOH − G1 (exact)."""
+    h = 1e-2
+    if isinstance(lam, complex):  # as a real 2x2 system: x = (Re, Im)
+        A = np.array([[lam.real, -lam.imag], [lam.imag, lam.real]])
+        B = np.array([[1.0], [0.0]])
+    else:
+        A, B = np.array([[lam]]), np.array([[1.0]])
+    e = np.exp(lam * h)
+    zoh = (e - 1) / lam
+    g1 = (e - 1 - lam * h) / (lam**2 * h)
+    g0 = zoh - g1
+    pick = (lambda z: np.array([z.real, z.imag])) if isinstance(lam, complex) else (lambda z: np.array([z]))
+    Phi, G, G_none = discretize(A, B, h, "zero_order")
+    np.testing.assert_allclose(G[:, 0], pick(zoh), rtol=1e-12, atol=0)
+    assert not np.any(G_none)
+    Phi, G0, G1 = discretize(A, B, h, "linear")
+    np.testing.assert_allclose(G1[:, 0], pick(g1), rtol=1e-11, atol=0)
+    np.testing.assert_allclose(G0[:, 0], pick(g0), rtol=1e-11, atol=0)
+    np.testing.assert_allclose(Phi[:, 0], pick(e), rtol=1e-12, atol=0)
+
+
+def test_block_recurrence_equals_loop():
+    """The block evaluation gives the numbers of the sample-by-sample recurrence (round-off, rtol 1e-10)."""
+    rng = np.random.default_rng(3)
+    nx, nu, ny, n = 7, 2, 3, 301  # n not a multiple of the block length
+    A = rng.standard_normal((nx, nx)) - 3 * np.eye(nx)
+    B, C, D = rng.standard_normal((nx, nu)), rng.standard_normal((ny, nx)), rng.standard_normal((ny, nu))
+    Phi, G0, G1 = discretize(A, B, 0.01, "linear")
+    U = rng.standard_normal((n, nu))
+    x = rng.standard_normal(nx)
+    Y = linear_response(C, D, Phi, G0, G1, U, x)
+    ref = np.empty_like(Y)
+    for k in range(n):
+        ref[k] = C @ x + D @ U[k]
+        if k + 1 < n:
+            x = Phi @ x + G0 @ U[k] + G1 @ U[k + 1]
+    np.testing.assert_allclose(Y, ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize(
+    "effects",
+    [[], [{"name": "kelvin_voigt_damping", "c": 2e-3}],
+     [{"name": "contact_compliance", "stiffness": 300.0}, {"name": "actuator_lag", "time_constant": 3e-3},
+      {"name": "tip_rotary_inertia", "inertia": 3e-3}]],
+    ids=["nominal", "kelvin-voigt", "compliance+lag+tip"],
+)
+def test_newmark_converges_to_exact_replay(effects):
+    """Average-acceleration Newmark (order 2, an independent path through constraints and states) converges to
+    the exact replay at its order: observed slope 2 ± 0.15 over three halvings of dt."""
+    model = apply_effects(arm(4), effects)
+    t = np.arange(0.0, 0.2 + 1e-12, 1e-3)
+    m = measurement_of(t, torque(t))
+    exact = replay(model, m, OUTPUTS).outputs
+    steps, errors = [1e-4, 5e-5, 2.5e-5], []
+    for dt in steps:
+        res = simulate(model, {"hub_torque": lambda s: np.interp(s, t, torque(t))}, 0.2, dt, channels=OUTPUTS)
+        every = int(round(1e-3 / dt))
+        errors.append(max(rms(res.channels[n][::every] - exact[n]) / rms(exact[n]) for n in OUTPUTS))
+    slope = np.polyfit(np.log(steps), np.log(errors), 1)[0]
+    assert abs(slope - 2.0) < 0.15, f"observed order {slope:.2f}, errors {errors}"
+    assert errors[-1] < 1e-4  # the finest Newmark run agrees with the exact replay
+
+
+def test_zero_order_hold_is_a_staircase():
+    """ZOH replay = FOH replay of the staircase input sampled finely (the FOH of a staircase is exact but for
+    the ramps of width h/64 at the jumps, hence rtol 2e-2 of the step response)."""
+    model = arm(4)
+    t = np.arange(0.0, 0.1 + 1e-12, 1e-3)
+    u = np.round(torque(t) * 4) / 4
+    zoh = replay(model, measurement_of(t, u, hold="zero_order"), OUTPUTS).outputs
+    fine = np.linspace(0.0, 0.1, 100 * 64 + 1)
+    stair = u[np.minimum(np.floor(fine / 1e-3 + 1e-9).astype(int), t.size - 1)]
+    ref, _ = simulate_outputs(model, fine, stair[:, None], OUTPUTS, "linear")
+    for j, n in enumerate(OUTPUTS):
+        assert rms(ref[::64, j] - zoh[n]) <= 2e-2 * rms(zoh[n])
+
+
+def test_equilibrium_initial_state():
+    """initial_state = equilibrium: a constant torque leaves every output at its static value (rtol 1e-9)."""
+    model = apply_effects(arm(6), [{"name": "kelvin_voigt_damping", "c": 1e-3}, {"name": "actuator_lag", "time_constant": 1e-3}])
+    t = np.arange(0.0, 0.05 + 1e-12, 5e-4)
+    out = replay(model, measurement_of(t, np.full_like(t, 0.9), initial="equilibrium"), OUTPUTS).outputs
+    static = static_outputs(model, np.array([0.9]))
+    for n in OUTPUTS:
+        np.testing.assert_allclose(out[n], static[n], rtol=1e-9, atol=0)
+
+
+def test_nonlinear_replay_converges():
+    """Coulomb friction: the adaptive per-point solve converges as the sub-steps and tolerance are refined, and
+    agrees with Newmark at a small step (Newmark's own error, ~1e-4 of the signal, sets the tolerance)."""
+    model = apply_effects(arm(4), [{"name": "hub_coulomb_friction", "torque": 0.05}])
+    t = np.arange(0.0, 0.15 + 1e-12, 1e-3)
+    m = measurement_of(t, torque(t))
+    ref = replay(model, m, OUTPUTS, substeps=1024, tol=1e-4).outputs
+    coarse = replay(model, m, OUTPUTS).outputs
+    for n in OUTPUTS:
+        assert rms(coarse[n] - ref[n]) <= 1e-4 * rms(ref[n])
+    res = simulate(model, {"hub_torque": lambda s: np.interp(s, t, torque(t))}, 0.15, 2.5e-5, channels=OUTPUTS)
+    for n in OUTPUTS:
+        assert rms(res.channels[n][::40] - ref[n]) <= 2e-3 * rms(ref[n])
+
+
+def test_example_residuals(shared):
+    """shared/data/README.md: nominal residual 2.4e-2 / 209, 0.20 / 97, 5.7e-2 / 25; with Kelvin-Voigt
+    c = 2.5e-3 s at the noise (1.00-1.02 noise_std); 40 elements, as the README says."""
+    m = read(shared / "data" / "example_damped.h5")
+    expected = {"hub_angle": (2.4e-2, 209), "contact_force": (0.20, 97), "root_moment": (5.7e-2, 25)}
+    base = ARMS["constrained_single_link"].build(m.parameters, 40)
+    with blas_threads(1):
+        nominal = replay(base, m).outputs
+        damped = replay(apply_effects(base, [{"name": "kelvin_voigt_damping", "c": 2.5e-3}]), m).outputs
+    for n, (rel, noise) in expected.items():
+        ch = m.channels[n]
+        e = ch.values - nominal[n]
+        # the README gives 2-3 significant digits
+        assert rms(e) / rms(ch.values) == pytest.approx(rel, rel=0.03)
+        assert rms(e) / ch.noise_std == pytest.approx(noise, rel=0.03)
+        assert 0.98 <= rms(ch.values - damped[n]) / ch.noise_std <= 1.025
+
+
+def test_converged_replay_refines_mesh(shared):
+    """Starting from 16 elements the undamped nominal model is refined until doubling changes < 0.1 noise_std."""
+    m = read(shared / "data" / "example_damped.h5")
+    build = lambda n: ARMS["constrained_single_link"].build(m.parameters, n)  # noqa: E731
+    with blas_threads(1):
+        rep, conv, model = converged_replay(build, m, 16, tolerance=0.1)
+        assert conv.converged and conv.worst <= 0.1
+        assert conv.elements == 64 and conv.reference_elements == 128  # 32 vs 64 leaves 0.39 noise_std
+        assert [n for n, _ in conv.history] == [16, 32, 64]
+        _, unrefined, _ = converged_replay(build, m, 16, refine=False)
+    assert not unrefined.converged and unrefined.elements == 16
+    assert "NOT converged" in unrefined.describe()
+
+
+def test_input_missing():
+    t = np.arange(0.0, 0.01, 1e-3)
+    m = Measurement(time=t, channels={"hub_angle": Channel("hub_angle", 0 * t, "rad")}, arm="constrained_single_link")
+    with pytest.raises(FlexsimError, match=r"the model's input 'hub_torque' is not an input channel of the measurement"):
+        replay(arm(2), m)
+
+
+def test_synthesize_noise_and_seed():
+    model = arm(4)
+    t = np.arange(0.0, 0.5, 1e-3)
+    a = synthesize(model, t, {"hub_torque": torque(t)}, {"hub_angle": 1e-5, "contact_force": 2e-3}, seed=4)
+    b = synthesize(model, t, {"hub_torque": torque(t)}, {"hub_angle": 1e-5, "contact_force": 2e-3}, seed=4)
+    assert a == b and a.channels["contact_force"].noise_std == 2e-3
+    clean = replay(model, a, ["contact_force"]).outputs["contact_force"]
+    # sample std of 500 normal values: within 4 standard errors (sqrt(1/(2n)) = 3 %)
+    assert rms(a.channels["contact_force"].values - clean) == pytest.approx(2e-3, rel=0.13)
+
+
+def test_blas_threads_restores():
+    import flexsim.replay as rp
+
+    libs = rp.blas_threads._libraries()
+    before = [int(get()) for get, _ in libs]
+    with blas_threads(1):
+        assert all(int(get()) == 1 for get, _ in libs)
+    assert [int(get()) for get, _ in libs] == before
+
+
+def test_state_space_unknown_channel():
+    with pytest.raises(FlexsimError, match=r"model has no channel 'hub_angel'"):
+        state_space(arm(2), ["hub_angel"])
