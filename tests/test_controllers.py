@@ -86,3 +86,11 @@ def test_list_command(capsys, kind):
     out = capsys.readouterr().out
     expected = {"controllers": "passive_pd", "integrators": "hht_alpha", "arms": "two_link"}[kind]
     assert expected in out
+
+
+def test_list_effects(capsys):
+    from flexsim.cli import main
+
+    assert main(["list", "effects"]) == 0
+    out = capsys.readouterr().out
+    assert "kelvin_voigt_damping" in out and "bounds" in out and "nominal" in out

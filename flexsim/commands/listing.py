@@ -28,9 +28,14 @@ def _rows(kind: str):
         from .. import effects
 
         for name, cls in sorted(effects.EFFECTS.items()):
-            params = [tuple(p)[:4] if not hasattr(p, "name") else (p.name, p.unit, p.default, p.doc)
-                      for p in getattr(cls, "parameters", ())]
-            yield name, _first_line(cls.__doc__), params, ""
+            params = []
+            for p in getattr(cls, "parameters", ()):
+                pname, unit, default, bounds, doc = (p.name, p.unit, p.default, getattr(p, "bounds", None), p.doc) \
+                    if hasattr(p, "name") else tuple(p)[:5]
+                default = "nominal" if default is None else default
+                params.append((pname, unit, default, f"{doc} (bounds {bounds[0]:g} ... {bounds[1]:g})" if bounds else doc))
+            arms = ", ".join(getattr(cls, "arms", ()) or ())
+            yield name, _first_line(cls.__doc__), params, f"arms {arms}" if arms else ""
     elif kind == "integrators":
         from ..integrators import INTEGRATORS
 
@@ -50,6 +55,6 @@ def run(args) -> int:
         if extra:
             print(f"    {extra}")
         for pname, unit, default, pdoc in params:
-            d = "required" if default is None else f"default {default}"
+            d = "required" if default is None else (default if isinstance(default, str) else f"default {default}")
             print(f"    {pname} [{unit}] ({d}): {pdoc}")
     return 0
