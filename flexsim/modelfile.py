@@ -8,7 +8,6 @@ effects added to it. The format is documented in ``docs/model_files.md``.
 from __future__ import annotations
 
 import difflib
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -177,17 +176,9 @@ def load(path: str | Path) -> ModelSpec:
         missing, not a number or out of its bounds; the message names the
         file, the field and what is allowed.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ModelFileError(located(path, None, "model file not found")) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ModelFileError(located(path, None, f"cannot read model file: {exc}")) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ModelFileError(located(path, None, f"not valid TOML: {exc}")) from None
+    from .tomlfile import read_toml
+
+    data, text = read_toml(path, ModelFileError, "model file")
     return parse(data, str(path), text)
 
 

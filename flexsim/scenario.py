@@ -9,7 +9,6 @@ the solver and the outputs. Every key, unit and default is documented in
 from __future__ import annotations
 
 import copy
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -228,15 +227,7 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
         wrong type, missing model file, a step larger than the end time; the
         message names the file, the key and the fix.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(located(path, None, "scenario file not found")) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(located(path, None, f"cannot read scenario file: {exc}")) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(located(path, None, f"not valid TOML: {exc}")) from None
+    from .tomlfile import read_toml
+
+    data, text = read_toml(path, ScenarioError, "scenario file")
     return parse(data, str(path), text, overrides)
