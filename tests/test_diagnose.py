@@ -10,6 +10,7 @@ that the whole file runs in well under a minute; benchmarks/bench_diagnose.py ru
 
 from __future__ import annotations
 
+import tomllib
 import json
 import re
 import shutil
@@ -92,7 +93,7 @@ def measured_run(declarations: list[dict], seed: int = 7, elements: int = ELEMEN
 
 @pytest.fixture(scope="module")
 def spec():
-    return modelfile.parse(modelfile.tomllib.loads(MODEL.format(elements=ELEMENTS)), None)
+    return modelfile.parse(tomllib.loads(MODEL.format(elements=ELEMENTS)), None)
 
 
 def run_cli(monkeypatch, argv):
