@@ -635,6 +635,10 @@ def compare_spec(spec, measurement, refine: bool = True, tolerance: float = 0.1,
     from . import modelfile
     from .replay import converged_replay
 
+    spec, note = modelfile.with_measured_configuration(spec, measurement)
+    if note and progress is not None:
+        progress(note)
+
     def build(n: int) -> Model:
         return modelfile.build(replace(spec, elements=int(n)))
 

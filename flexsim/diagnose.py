@@ -539,8 +539,13 @@ def diagnose(
     """
     import os
 
+    from . import modelfile
+
     wall0 = _time.perf_counter()
     say = progress or (lambda text: None)
+    spec, note = modelfile.with_measured_configuration(spec, measurement)
+    if note:
+        say(note)
     if workers is None:
         workers = min(2, os.cpu_count() or 1)
     pool = _start_pool(workers) if workers > 1 else None

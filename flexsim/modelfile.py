@@ -9,12 +9,16 @@ from __future__ import annotations
 
 import difflib
 from dataclasses import dataclass, field, replace
+
+import numpy as np
 from pathlib import Path
 
 from .errors import ModelFileError, located
 from .params import Parameter
 
-TOP_LEVEL_KEYS = ("arm", "name", "description", "reference", "mesh", "effects")
+TOP_LEVEL_KEYS = ("arm", "name", "description", "reference", "mesh", "effects", "configuration")
+#: keys of the [configuration] table (two-link arm: the linearization point) [rad]
+CONFIGURATION_KEYS = ("theta1", "theta2")
 MESH_KEYS = ("elements",)
 
 
@@ -69,6 +73,8 @@ class ModelSpec:
     path: str | None = None
     text: str = ""
     description: str = ""
+    #: joint angles [rad] of the configuration a two-link model is linearized about (empty: the default)
+    configuration: dict = field(default_factory=dict)
 
     def with_overrides(self, overrides: dict[str, object], where: str = "--set") -> "ModelSpec":
         """A copy with parameters (dotted names) or ``mesh.elements`` replaced, validated."""
@@ -153,6 +159,7 @@ def parse(data: dict, path: str | None = None, text: str = "") -> ModelSpec:
     for i, effect in enumerate(effects):
         if "name" not in effect:
             raise ModelFileError(located(where, f"effects[{i}]", "missing 'name' of the effect"))
+    configuration = _check_configuration(data.get("configuration", {}), arm, where)
     name = data.get("name") or (Path(path).stem if path else "model")
     return ModelSpec(
         arm=arm,
@@ -163,7 +170,51 @@ def parse(data: dict, path: str | None = None, text: str = "") -> ModelSpec:
         path=path,
         text=text,
         description=str(data.get("description", "")),
+        configuration=configuration,
     )
+
+
+def _check_configuration(table, arm: str, where: str) -> dict:
+    """The ``[configuration]`` table: joint angles [rad] (two-link arm only)."""
+    if not table:
+        return {}
+    if arm != "two_link":
+        raise ModelFileError(located(where, "configuration", f"only the two_link arm has a configuration; arm is {arm!r}"))
+    if not isinstance(table, dict):
+        raise ModelFileError(located(where, "configuration", "must be a table with theta1, theta2 [rad]"))
+    out = {}
+    for key, value in table.items():
+        if key not in CONFIGURATION_KEYS:
+            raise ModelFileError(located(where, f"configuration.{key}", f"unknown key{nearest(key, CONFIGURATION_KEYS)}; allowed: theta1, theta2 [rad]"))
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
+            raise ModelFileError(located(where, f"configuration.{key}", f"must be a number [rad]; got {value!r}"))
+        out[key] = float(value)
+    return out
+
+
+def with_measured_configuration(spec: "ModelSpec", measurement) -> tuple["ModelSpec", str]:
+    """For a two-link spec without ``[configuration]``: linearize at the measurement's initial joint angles.
+
+    Returns the spec and a sentence saying what was done ('' when nothing was).
+    """
+    if spec.arm != "two_link" or spec.configuration:
+        return spec, ""
+    names = ("joint_angle_1", "joint_angle_2")
+    if not all(n in measurement.channels for n in names):
+        return spec, ""
+    from .replay import replay
+
+    # first guess: the first samples; then the offset that the replayed deviations leave on average
+    # (one sample carries the sensor noise; the mean over the record does not)
+    theta = {f"theta{i + 1}": float(measurement.channels[n].values[0]) for i, n in enumerate(names)}
+    trial = replace(spec, configuration=theta)
+    rep = replay(build(trial), measurement, outputs=list(names))
+    for i, n in enumerate(names):
+        theta[f"theta{i + 1}"] += float(np.mean(measurement.channels[n].values - rep.outputs[n]))
+    note = (f"linearized at the measured joint angles theta1 = {theta['theta1']:.6g} rad, "
+            f"theta2 = {theta['theta2']:.6g} rad (the record's mean offset from the replayed deviations; "
+            "no [configuration] in the model file)")
+    return replace(spec, configuration=theta), note
 
 
 def load(path: str | Path) -> ModelSpec:
@@ -186,7 +237,12 @@ def build(spec: ModelSpec):
     """Assemble the :class:`flexsim.model.Model` of a spec (effects applied)."""
     from .arms import ARMS
 
-    model = ARMS[spec.arm].build(spec.params, spec.elements)
+    if spec.configuration:
+        default = ARMS[spec.arm].DEFAULT_CONFIGURATION
+        theta = (spec.configuration.get("theta1", default[0]), spec.configuration.get("theta2", default[1]))
+        model = ARMS[spec.arm].build(spec.params, spec.elements, theta=theta)
+    else:
+        model = ARMS[spec.arm].build(spec.params, spec.elements)
     if spec.effects:
         from .effects import apply_effects
 

@@ -945,6 +945,7 @@ def synthesize(model: Model, time: np.ndarray, inputs: dict[str, np.ndarray], no
     U = np.column_stack([np.asarray(inputs[name], dtype=float) for name in model.inputs])
     outputs = list(noise_std)
     Y, _ = simulate_outputs(model, time, U, outputs, input_hold, initial_state)
+    Y = Y + output_offsets(model, outputs)[None, :]  # recorded as measured, not as deviations
     rng = np.random.default_rng(seed)
     channels = {name: Channel(name, inputs[name], model.channels[name].unit if name in model.channels else "N m",
                               "input") for name in model.inputs}

@@ -354,3 +354,37 @@ def test_modes_cli_errors(capsys, argv, match):
 def test_modes_config_on_single_link(capsys):
     assert main(["modes", str(MODELS / "liu2016.toml"), "--config", "theta2=1"]) == 2
     assert "applies to two_link models" in capsys.readouterr().err
+
+
+def test_model_file_configuration_and_the_measured_default(tmp_path):
+    import numpy as np
+
+    from flexsim import compare as compare_mod
+    from flexsim import modelfile
+    from flexsim.errors import ModelFileError
+    from flexsim.replay import synthesize
+
+    from conftest import MODELS
+
+    text = (MODELS / "damaren1998.toml").read_text().replace("elements = 16", "elements = 4")
+    path = tmp_path / "arm.toml"
+    path.write_text(text + "\n[configuration]\ntheta1 = 0.3\ntheta2 = 1.2\n")
+    spec = modelfile.load(path)
+    assert spec.configuration == {"theta1": 0.3, "theta2": 1.2}
+    assert tuple(modelfile.build(spec).info["configuration"]) == (0.3, 1.2)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text + "\n[configuration]\ntheta3 = 0.3\n")
+    with pytest.raises(ModelFileError, match=r"configuration\.theta3: unknown key"):
+        modelfile.load(bad)
+    # a measurement made about (0.3, 1.2) is compared about its own initial angles by default
+    truth = modelfile.build(spec)
+    t = np.arange(0.0, 0.5 + 1e-9, 1e-3)
+    tau = 1e-3 * np.sin(2 * np.pi * 3.0 * t)
+    noise = {"joint_angle_1": 1e-6, "joint_angle_2": 1e-6, "tip_x": 1e-6, "tip_y": 1e-6}
+    meas = synthesize(truth, t, {"joint_torque_1": tau, "joint_torque_2": 0.5 * tau}, noise, seed=1)
+    plain = modelfile.load(tmp_path / "arm.toml")
+    plain = modelfile.ModelSpec(**{**plain.__dict__, "configuration": {}})
+    lines = []
+    comparison, _ = compare_mod.compare_spec(plain, meas, refine=False, modes=False, progress=lines.append)
+    assert any("measured joint angles" in line for line in lines)
+    assert all(ch.error_noise < 1.5 for ch in comparison.channels.values())
