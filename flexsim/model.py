@@ -212,8 +212,10 @@ class Model:
     ) -> "Model":
         """A copy with first-order states appended (blocks given for the new states only).
 
-        ``A_z`` is the (k, k) block of the new states among themselves; the new
-        states do not drive the old ones except through ``F_z`` (n2, k).
+        ``A_z`` is either the (k, k) block of the new states among themselves or
+        their full rows, shape (k, n1 + k), when they also read the existing
+        states. The new states do not drive the old ones except through
+        ``F_z`` (n2, k).
         """
         k = len(names)
         n1, n2, m, nr = self.n1, self.n2, self.m, self.nr
@@ -226,7 +228,11 @@ class Model:
         A_old = self.block("A_z")
         A_new = np.zeros((n1 + k, n1 + k))
         A_new[:n1, :n1] = A_old
-        A_new[n1:, n1:] = np.asarray(A_z, dtype=float).reshape(k, k)
+        rows = np.asarray(A_z, dtype=float)
+        if rows.size == k * (n1 + k) and n1:
+            A_new[n1:] = rows.reshape(k, n1 + k)
+        else:
+            A_new[n1:, n1:] = rows.reshape(k, k)
         F_old = self.block("F_z")
         F_new = np.hstack([F_old, np.zeros((n2, k)) if F_z is None else np.asarray(F_z, float).reshape(n2, k)])
         channels = {

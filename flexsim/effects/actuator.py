@@ -8,7 +8,7 @@ import numpy as np
 
 from ..errors import PluginError
 from ..model import Channel, Model
-from .base import Effect, EffectContext, EffectOption, EffectParameter, add_states
+from .base import Effect, EffectContext, EffectOption, EffectParameter
 
 
 class ActuatorLag(Effect):
@@ -60,7 +60,7 @@ class ActuatorLag(Effect):
         b_z[0, j] = 1.0 / T
         A_rows = np.zeros((1, model.n1 + 1))
         A_rows[0, -1] = -1.0 / T
-        new = add_states(replace(model, B=B), [f"{name}_applied"], A_rows, B_z=b_z, F_z=column[:, None])
+        new = replace(model, B=B).add_first_order_states([f"{name}_applied"], A_rows, B_z=b_z, F_z=column[:, None])
         z = np.zeros(new.n1)
         z[-1] = 1.0
         unit = model.channels[name].unit if name in model.channels else "N m"

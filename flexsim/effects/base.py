@@ -169,34 +169,6 @@ def with_info(model: Model, **items) -> Model:
     return replace(model, info=info)
 
 
-def add_states(
-    model: Model,
-    names: list[str],
-    A_z_rows: np.ndarray,
-    A_zq: np.ndarray | None = None,
-    A_zv: np.ndarray | None = None,
-    A_za: np.ndarray | None = None,
-    A_zmu: np.ndarray | None = None,
-    B_z: np.ndarray | None = None,
-    F_z: np.ndarray | None = None,
-) -> Model:
-    """Append first-order states whose derivatives may read the existing states too.
-
-    ``A_z_rows`` has shape (k, n1 + k): the rows of A_z of the new states over
-    the old and the new ones (``Model.add_first_order_states`` takes the
-    (k, k) block only).
-    """
-    k = len(names)
-    n1 = model.n1
-    rows = np.asarray(A_z_rows, dtype=float).reshape(k, n1 + k)
-    new = model.add_first_order_states(names, rows[:, n1:], A_zq, A_zv, A_za, A_zmu, B_z, F_z)
-    if n1 and np.any(rows[:, :n1]):
-        A_z = new.block("A_z").copy()
-        A_z[n1:, :n1] = rows[:, :n1]
-        new = replace(new, A_z=A_z)
-    return new
-
-
 def channel_rows(model: Model, name: str) -> dict[str, np.ndarray]:
     """The rows (q, v, a, mu, z, r) of channel ``name`` as dense vectors (zeros where absent)."""
     _, blk = model.channel_matrix([name])

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..model import Channel, Model
-from .base import Effect, EffectContext, EffectParameter, add_states, channel_rows, dense, with_info
+from .base import Effect, EffectContext, EffectParameter, channel_rows, dense, with_info
 
 
 class KelvinVoigtDamping(Effect):
@@ -54,8 +54,8 @@ class KelvinVoigtDamping(Effect):
         n1 = new.n1
         A_rows = np.concatenate([rows["z"], [0.0]]) / c
         A_rows[-1] = -1.0 / c
-        new = add_states(
-            new, ["root_moment_elastic"], A_rows[None, :],
+        new = new.add_first_order_states(
+            ["root_moment_elastic"], A_rows[None, :],
             A_zq=rows["q"][None, :] / c, A_zv=rows["v"][None, :] / c, A_za=rows["a"][None, :] / c,
             A_zmu=rows["mu"][None, :] / c, B_z=rows["r"][None, :] / c,
         )
