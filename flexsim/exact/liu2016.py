@@ -262,6 +262,11 @@ def _check_k(k: float) -> float:
 # --------------------------------------------------------------------------- transfer functions
 
 
+def _torque_factor(eps: float, shat: np.ndarray, f: dict[str, np.ndarray]) -> np.ndarray:
+    """P + (ε/3) ŝ² Q: the torque side of the open-loop denominator (eqs. 29, 33), scaled as P and Q."""
+    return f["P"] + eps / 3.0 * shat**2 * f["Q"]
+
+
 def G_lambda_tau(params: ConstrainedArmParameters, s: Any) -> np.ndarray:
     """Contact force over hub torque, λ(s)/τ(s) [1/m] (Liu eq. 29).
 
@@ -284,7 +289,7 @@ def G_lambda_tau(params: ConstrainedArmParameters, s: Any) -> np.ndarray:
     params = _check_params(params)
     shat = _shat(params, s)
     f = _beam(shat)
-    return _shape_like(s, f["Z"] / (params.length * (f["P"] + params.eps / 3.0 * shat**2 * f["Q"])))
+    return _shape_like(s, f["Z"] / (params.length * _torque_factor(params.eps, shat, f)))
 
 
 def G_theta_tau(params: ConstrainedArmParameters, s: Any) -> np.ndarray:
@@ -307,7 +312,7 @@ def G_theta_tau(params: ConstrainedArmParameters, s: Any) -> np.ndarray:
     params = _check_params(params)
     shat = _shat(params, s)
     f = _beam(shat)
-    d = f["P"] + params.eps / 3.0 * shat**2 * f["Q"]
+    d = _torque_factor(params.eps, shat, f)
     return _shape_like(s, params.length / (3.0 * params.EI) * f["Q"] / d)
 
 
@@ -331,7 +336,7 @@ def G_root_moment_tau(params: ConstrainedArmParameters, s: Any) -> np.ndarray:
     params = _check_params(params)
     shat = _shat(params, s)
     f = _beam(shat)
-    return _shape_like(s, f["P"] / (f["P"] + params.eps / 3.0 * shat**2 * f["Q"]))
+    return _shape_like(s, f["P"] / _torque_factor(params.eps, shat, f))
 
 
 def G_lambda_u(params: ConstrainedArmParameters, s: Any) -> np.ndarray:
@@ -460,7 +465,7 @@ def G_tau_u(params: ConstrainedArmParameters, s: Any) -> np.ndarray:
     shat = _shat(params, s)
     f = _beam(shat)
     with np.errstate(divide="ignore", invalid="ignore"):
-        d = f["P"] + params.eps / 3.0 * shat**2 * f["Q"]
+        d = _torque_factor(params.eps, shat, f)
         return _shape_like(s, 3.0 * d / (params.eps * shat**2 * f["Q"]))
 
 
@@ -972,7 +977,7 @@ def _closed_loop_numerators(params: ConstrainedArmParameters, shat: np.ndarray, 
         "contact_force": 3.0 * pd * f["Z"],
         "virtual_contact_force": 3.0 * pd * a,
         "hub_angle": l * l / params.EI * pd * f["Q"],
-        "hub_torque": 3.0 * l * pd * (f["P"] + eps / 3.0 * shat**2 * f["Q"]),
+        "hub_torque": 3.0 * l * pd * _torque_factor(eps, shat, f),
         "control_input": l * eps * pd * shat**2 * f["Q"],
         "root_moment": 3.0 * l * pd * f["P"],
     }
