@@ -29,12 +29,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from flexsim import measurement as measurement_mod  # noqa: E402
-from flexsim import modelfile  # noqa: E402
-from flexsim.arms import ARMS  # noqa: E402
-from flexsim.diagnose import diagnose  # noqa: E402
-from flexsim.effects import apply_effects  # noqa: E402
-from flexsim.replay import blas_threads, synthesize  # noqa: E402
+from flexsim.files import measurement as measurement_mod  # noqa: E402
+from flexsim.files import modelfile  # noqa: E402
+from flexsim.model.arms import ARMS  # noqa: E402
+from flexsim.judge.diagnose import diagnose  # noqa: E402
+from flexsim.model.effects import apply_effects  # noqa: E402
+from flexsim.simulate.replay import blas_threads, synthesize  # noqa: E402
 
 EXAMPLE = REPO.parent / "shared" / "data" / "example_damped.h5"
 MODEL = REPO / "models" / "liu2016.toml"
@@ -44,7 +44,7 @@ def part1() -> None:
     import contextlib
     import io
 
-    from flexsim.commands import diagnose as command
+    from flexsim.cli import diagnose as command
 
     print("Part 1: flexsim diagnose models/liu2016.toml shared/data/example_damped.h5 -o REPORT (whole command)")
     for jobs in (1, 2):

@@ -10,7 +10,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from flexsim import runner, scenario
+from flexsim.simulate import runner
+from flexsim.files import scenario
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "liu2016_force_regulation.toml"
 

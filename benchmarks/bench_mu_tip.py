@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 import flexsim.controllers.damaren1998  # noqa: F401  (registers the controllers)
-from flexsim import scenario
-from flexsim.integrators import exudyn as fx
+from flexsim.files import scenario
+from flexsim.backends import exudyn as fx
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "scenarios" / "damaren1998_mu_tip_pd.toml"

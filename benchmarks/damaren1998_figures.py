@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flexsim import sweep
+from flexsim.studies import sweep
 
 REPO = Path(__file__).resolve().parents[1]
 MODEL = REPO / "models" / "damaren1998.toml"

@@ -17,7 +17,7 @@ flexsim without touching flexsim itself. Use it by name:
 
 * from Python::
 
-      from flexsim.effects import load_user_effects
+      from flexsim.model.effects import load_user_effects
       load_user_effects("examples/user_effect.py")
 
 The contract (docs/effects.md): a subclass of ``Effect`` with a registry
@@ -32,8 +32,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from flexsim.effects import Effect, EffectParameter, register_effect
-from flexsim.effects.base import dense
+from flexsim.model.effects import Effect, EffectParameter, register_effect
+from flexsim.model.effects.base import dense
 
 
 @register_effect

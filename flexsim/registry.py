@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import difflib
 
-from .errors import PluginError
+from flexsim.errors import PluginError
 
 
 class Registry(dict):

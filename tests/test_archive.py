@@ -10,10 +10,10 @@ import h5py
 import numpy as np
 import pytest
 
-from flexsim import archive, measurement
-from flexsim.commands import export, info
+from flexsim.files import archive, measurement
+from flexsim.cli import export, info
 from flexsim.errors import ArchiveError, FlexsimError
-from flexsim.results import Result
+from flexsim.result import Result
 
 # Entries that differ between two writes of the same result (docs/archive.md, "Determinism").
 TIMING = {("/", "created"), ("/provenance", "wall_time")}
@@ -116,7 +116,8 @@ def test_archive_attributes_and_layout(written):
 
 
 def test_simulated_run_round_trips(tmp_path, liu_model_path):
-    from flexsim import modelfile, simulate
+    from flexsim.files import modelfile
+    from flexsim.simulate import driver as simulate
 
     spec = modelfile.load(liu_model_path).with_overrides({"mesh.elements": 4})
     model = modelfile.build(spec)

@@ -10,14 +10,15 @@ import h5py
 import numpy as np
 import pytest
 
-from flexsim import cli, history, modelfile
-from flexsim.arms import ARMS
-from flexsim.commands import compare as compare_cmd
-from flexsim.commands import diagnose as diagnose_cmd
-from flexsim.compare import channel_comparison, compare_spec, identify_modes, model_modes
-from flexsim.effects import apply_effects
-from flexsim.measurement import read
-from flexsim.replay import blas_threads, simulate_outputs
+from flexsim.cli import app as cli
+from flexsim.files import history, modelfile
+from flexsim.model.arms import ARMS
+from flexsim.cli import compare as compare_cmd
+from flexsim.cli import diagnose as diagnose_cmd
+from flexsim.judge.compare import channel_comparison, compare_spec, identify_modes, model_modes
+from flexsim.model.effects import apply_effects
+from flexsim.files.measurement import read
+from flexsim.simulate.replay import blas_threads, simulate_outputs
 
 PARAMS = {"link.length": 0.9, "link.mass_per_length": 0.405, "link.EI": 2.9046, "hub.inertia": 0.01}
 

@@ -3,9 +3,11 @@
 import numpy as np
 import pytest
 
-from flexsim import convergence, modal, modelfile, statics
-from flexsim.cli import main
-from flexsim.integrators import Newmark
+from flexsim.studies import convergence
+from flexsim.linear import modal, statics
+from flexsim.files import modelfile
+from flexsim.cli.app import main
+from flexsim.simulate.integrators import Newmark
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +75,7 @@ def test_open_loop_response_converges_at_order_two(spec):
 def test_hub_equation_holds_in_the_simulation(spec):
     # I_h theta'' = tau - root moment (Liu eq. 7): theta'' by a central difference of the
     # samples (error O(dt^2) of the smooth response, far below 1e-3 of the peak)
-    from flexsim.simulate import simulate
+    from flexsim.simulate.driver import simulate
 
     model = modelfile.build(spec.with_overrides({"mesh.elements": 8}))
     tau = convergence.smooth_torque()

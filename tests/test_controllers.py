@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from flexsim import modelfile, runner, scenario, statespace
+from flexsim.files import modelfile, scenario
+from flexsim.simulate import runner
+from flexsim.linear import statespace
 from flexsim.controllers import CONTROLLERS, Controller, close_loop_linear, get_controller, register_controller
 from flexsim.controllers.base import LinearRealization
 from flexsim.errors import PluginError, ScenarioError
@@ -80,7 +82,7 @@ def test_controller_table_errors(tmp_path):
 
 @pytest.mark.parametrize("kind", ["controllers", "integrators", "arms"])
 def test_list_command(capsys, kind):
-    from flexsim.cli import main
+    from flexsim.cli.app import main
 
     assert main(["list", kind]) == 0
     out = capsys.readouterr().out
@@ -89,7 +91,7 @@ def test_list_command(capsys, kind):
 
 
 def test_list_effects(capsys):
-    from flexsim.cli import main
+    from flexsim.cli.app import main
 
     assert main(["list", "effects"]) == 0
     out = capsys.readouterr().out

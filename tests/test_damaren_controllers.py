@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from flexsim import kinematics, modelfile, scenario
-from flexsim.arms import two_link
+from flexsim.model import kinematics
+from flexsim.files import modelfile, scenario
+from flexsim.model.arms import two_link
 from flexsim.controllers import CONTROLLERS, get_controller
 from flexsim.controllers import damaren1998 as dm
 
@@ -160,7 +161,7 @@ def test_scenarios_have_the_papers_values(name, controller):
 # --------------------------------------------------------------------------- closed loops on exudyn
 
 
-fx = pytest.importorskip("flexsim.integrators.exudyn")
+fx = pytest.importorskip("flexsim.backends.exudyn")
 
 
 def _run(params, controller, elements=2, dt=1e-3, t_end=10.0, **options):

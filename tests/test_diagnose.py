@@ -18,14 +18,15 @@ import shutil
 import numpy as np
 import pytest
 
-from flexsim import cli, history, modelfile
-from flexsim.arms import ARMS
-from flexsim.commands import compare as compare_cmd
-from flexsim.commands import diagnose as diagnose_cmd
-from flexsim.diagnose import NOISE_MATCH, diagnose
-from flexsim.effects import apply_effects
-from flexsim.measurement import Channel, Measurement, read, write
-from flexsim.replay import blas_threads, synthesize
+from flexsim.cli import app as cli
+from flexsim.files import history, modelfile
+from flexsim.model.arms import ARMS
+from flexsim.cli import compare as compare_cmd
+from flexsim.cli import diagnose as diagnose_cmd
+from flexsim.judge.diagnose import NOISE_MATCH, diagnose
+from flexsim.model.effects import apply_effects
+from flexsim.files.measurement import Channel, Measurement, read, write
+from flexsim.simulate.replay import blas_threads, synthesize
 
 PARAMS = {"link.length": 0.9, "link.mass_per_length": 0.405, "link.EI": 2.9046, "hub.inertia": 0.01}
 NOISE = {"hub_angle": 1e-5, "contact_force": 2e-3, "root_moment": 2e-3}  # as shared/data/example_damped.h5
@@ -198,7 +199,7 @@ def test_json_apply_compare_history(tmp_path, monkeypatch, capsys):
 
 def test_user_effect_is_a_candidate(tmp_path, monkeypatch, capsys):
     """A user's effect (examples/user_effect.py, outside flexsim/) is found by diagnose when it is the hidden one."""
-    import flexsim.effects as fx
+    import flexsim.model.effects as fx
     from pathlib import Path
 
     saved, loaded = dict(fx.EFFECTS), dict(fx._LOADED_FILES)

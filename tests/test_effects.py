@@ -7,23 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexsim import modelfile
-from flexsim.arms import ARMS
-from flexsim.effects import (
-    BUILTIN,
-    EFFECTS,
-    Effect,
-    EffectParameter,
-    apply_effects,
-    effects_markdown,
-    get_effect,
-    load_user_effects,
-    register_effect,
-)
+from flexsim.files import modelfile
+from flexsim.model.arms import ARMS
+from flexsim.model.effects import BUILTIN, EFFECTS, Effect, EffectParameter, apply_effects, effects_markdown, get_effect, load_user_effects, register_effect
 from flexsim.errors import ModelFileError, PluginError
-from flexsim.model import Model
-from flexsim.modal import natural_frequencies
-from flexsim.statics import static_outputs
+from flexsim.model.form import Model
+from flexsim.linear.modal import natural_frequencies
+from flexsim.linear.statics import static_outputs
 
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = {"link.length": 0.9, "link.mass_per_length": 0.405, "link.EI": 2.9046, "hub.inertia": 0.01}
@@ -51,7 +41,7 @@ def arm() -> Model:
 @pytest.fixture
 def registry():
     """Restore the registry after a test that registers effects."""
-    import flexsim.effects as fx
+    import flexsim.model.effects as fx
 
     saved, loaded = dict(EFFECTS), dict(fx._LOADED_FILES)
     yield EFFECTS
@@ -128,11 +118,11 @@ def test_unknown_effect_lists_known():
 def test_docs_generated_from_tables():
     """docs/effects.md holds the reference generated from the parameter tables (no drift)."""
     text = (REPO / "docs" / "effects.md").read_text(encoding="utf-8")
-    start, end = "<!-- generated: flexsim.effects.effects_markdown() -->", "<!-- end of generated reference -->"
+    start, end = "<!-- generated: flexsim.model.effects.effects_markdown() -->", "<!-- end of generated reference -->"
     assert start in text and end in text, "docs/effects.md lost its generated reference markers"
     body = text.split(start, 1)[1].split(end, 1)[0].strip()
     assert body == effects_markdown([cls.name for cls in BUILTIN]).strip(), \
-        "docs/effects.md is out of date: paste flexsim.effects.effects_markdown() between the markers"
+        "docs/effects.md is out of date: paste flexsim.model.effects.effects_markdown() between the markers"
 
 
 # --------------------------------------------------------------------------- declarations in model files
@@ -197,7 +187,7 @@ def test_alias_and_order(arm):
 
 def test_kelvin_voigt_modal_damping(arm):
     """C = c K_beam gives ζ_n = c ω_n / 2 for every mode (shared/data/README.md table), to round-off."""
-    from flexsim.compare import model_modes
+    from flexsim.judge.compare import model_modes
 
     c = 2.5e-3
     damped = apply_effects(arm, [{"name": "kelvin_voigt_damping", "c": c}])
@@ -258,7 +248,7 @@ def test_actuator_lag_and_sensor_gain_statics(arm):
 
 def test_coulomb_friction_force():
     """The regularized law −T_c tanh(v/v_s): saturates at ±T_c, Jacobian matches finite differences."""
-    from flexsim.effects import CoulombTorque
+    from flexsim.model.effects import CoulombTorque
 
     force = CoulombTorque(0, 3, torque=0.05, smoothing=1e-3)
     f, _, dv = force(0.0, np.zeros(3), np.array([1.0, 0, 0]))
@@ -293,7 +283,7 @@ def test_user_effect_file_errors(tmp_path, registry):
     with pytest.raises(PluginError, match=r"broken\.py: importing the effect file failed: RuntimeError: oops"):
         load_user_effects(bad)
     dup = tmp_path / "dup.py"
-    dup.write_text("from flexsim.effects import register_effect, KelvinVoigtDamping\n"
+    dup.write_text("from flexsim.model.effects import register_effect, KelvinVoigtDamping\n"
                    "class K(KelvinVoigtDamping):\n    pass\nregister_effect(K)\n")
     with pytest.raises(PluginError, match=r"dup\.py: effect name 'kelvin_voigt_damping' is registered twice"):
         load_user_effects(dup)

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import scipy.sparse.linalg as spla
 
-from flexsim.assembly import assemble_beam
-from flexsim.elements import beam_mass, beam_stiffness, point_inertia
-from flexsim.mesh import BeamMesh
+from flexsim.model.assembly import assemble_beam
+from flexsim.model.elements import beam_mass, beam_stiffness, point_inertia
+from flexsim.model.mesh import BeamMesh
 
 
 def test_element_matrices_are_symmetric_and_rigid_modes_are_free():
@@ -66,7 +66,7 @@ def _cantilever_tip_body_equation(b, mu, j):
 def test_tip_body_on_a_cantilever_converges_to_the_exact_frequencies():
     from scipy.optimize import brentq
 
-    from flexsim.assembly import add_point_inertia
+    from flexsim.model.assembly import add_point_inertia
     import scipy.linalg as la
 
     L, rho, EI, m, J = 0.5, 0.2, 1.5, 0.07, 4e-4

@@ -9,31 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from flexsim.exact import (
-    LIU2016_GAINS,
-    LIU2016_LAMBDA_D,
-    ConstrainedArmParameters,
-    G_f_u,
-    G_lambda_tau,
-    G_lambda_u,
-    G_root_moment_tau,
-    G_tau_u,
-    G_theta_tau,
-    G_theta_u,
-    T_parallel,
-    alpha_roots,
-    beta_roots,
-    closed_loop_poles,
-    closed_loop_response,
-    delta_roots,
-    natural_frequencies,
-    open_loop_residues,
-    open_loop_response,
-    p_roots,
-    passivity_limit_k,
-    theta_roots,
-    z_roots,
-)
+from flexsim.exact import LIU2016_GAINS, LIU2016_LAMBDA_D, ConstrainedArmParameters, G_f_u, G_lambda_tau, G_lambda_u, G_root_moment_tau, G_tau_u, G_theta_tau, G_theta_u, T_parallel, alpha_roots, beta_roots, closed_loop_poles, closed_loop_response, delta_roots, natural_frequencies, open_loop_residues, open_loop_response, p_roots, passivity_limit_k, theta_roots, z_roots
 from flexsim.exact.liu2016 import _chi, _count_zeros
 
 PI = math.pi
@@ -633,7 +609,7 @@ def test_closed_loop_bromwich_inversion_agrees_without_residues():
 
 
 def test_closed_loop_accepts_the_signal_class():
-    signals = pytest.importorskip("flexsim.signals")
+    signals = pytest.importorskip("flexsim.simulate.signals")
     lam = signals.Exponentials(constant=1.0, terms=((-6.0, 5.0), (5.0, 6.0)))
     t = np.array([0.0, 0.5, 1.0])
     a = closed_loop_response(NOMINAL, K, KP, KD, lam, t, poles=20)

@@ -11,15 +11,17 @@ import builtins
 import numpy as np
 import pytest
 
-from flexsim import modal, modelfile, runner, scenario
-from flexsim import simulate as custom
-from flexsim.arms import two_link
+from flexsim.linear import modal
+from flexsim.files import modelfile, scenario
+from flexsim.simulate import runner
+from flexsim.simulate import driver as custom
+from flexsim.model.arms import two_link
 from flexsim.controllers.base import Controller
-from flexsim.signals import signal_from_spec
+from flexsim.simulate.signals import signal_from_spec
 
 from conftest import MODELS, SCENARIOS
 
-fx = pytest.importorskip("flexsim.integrators.exudyn")
+fx = pytest.importorskip("flexsim.backends.exudyn")
 pytest.importorskip("exudyn")
 
 
@@ -140,7 +142,7 @@ def test_constrained_arm_small_motion_matches_custom_backend_and_exact(liu):
         assert err < 1e-5, f"{name}: {err:.2e} of its peak"
         assert exu.units[name] == ref.units[name]
     exact_mod = pytest.importorskip("flexsim.exact")
-    from flexsim.arms.constrained_single_link import exact_parameters
+    from flexsim.model.arms.constrained_single_link import exact_parameters
 
     exact = exact_mod.open_loop_response(exact_parameters(liu.params), signals["hub_torque"], exu.time)
     for name in ("hub_angle", "contact_force", "root_moment"):

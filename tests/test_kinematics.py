@@ -4,7 +4,7 @@ independent kinetic-energy integral, the inverse dynamics against the Lagrange e
 import numpy as np
 import pytest
 
-from flexsim import kinematics as kin
+from flexsim.model import kinematics as kin
 
 PROPS = kin.TwoLinkProperties(
     length=(0.5, 0.4), link_mass=(0.1, 0.2), tip_mass=(1.0, 0.7), tip_inertia=(0.002, 0.003),

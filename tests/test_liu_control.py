@@ -5,8 +5,10 @@ import warnings
 import numpy as np
 import pytest
 
-from flexsim import loop, runner, scenario, statespace
-from flexsim.cli import main
+from flexsim.linear import poles as loop, statespace
+from flexsim.simulate import runner
+from flexsim.files import scenario
+from flexsim.cli.app import main
 from flexsim.errors import IntegrationError
 
 from conftest import SCENARIOS
@@ -115,7 +117,7 @@ def test_disturbance_run_converges_in_the_mesh():
 
 @pytest.fixture(scope="module")
 def loop_study():
-    from flexsim import convergence
+    from flexsim.studies import convergence
 
     return convergence.loop_study(scenario.load(REGULATION))
 

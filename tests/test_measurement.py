@@ -12,10 +12,10 @@ import h5py
 import numpy as np
 import pytest
 
-from flexsim import measurement as M
+from flexsim.files import measurement as M
 from flexsim.errors import MeasurementFormatError
-from flexsim.measurement import Channel, Measurement
-from flexsim.results import Result
+from flexsim.files.measurement import Channel, Measurement
+from flexsim.result import Result
 
 SHARED = Path(os.environ.get("FLEXSIM_SHARED", Path(__file__).resolve().parents[2] / "shared"))
 EXAMPLE = SHARED / "data" / "example_damped"
@@ -383,7 +383,7 @@ def _drop(*keys):
 
 H5_FAULTS = [
     (_set("attrs", "format", "hdf5.thing"), r"format: 'hdf5.thing' is not known; expected 'flexsim.measurement'", "format-unknown"),
-    (_set("attrs", "format", "flexsim.archive"), r"format: 'flexsim.archive' is not known; .*read it with flexsim.archive.load", "format-archive"),
+    (_set("attrs", "format", "flexsim.archive"), r"format: 'flexsim.archive' is not known; .*read it with flexsim.files.archive.load", "format-archive"),
     (_drop("attrs", "format"), r"format: missing; a measurement file says format = 'flexsim.measurement'", "format-missing"),
     (_set("attrs", "format_version", 2), r"format_version: 2 is not known; this reader knows version 1 only", "version-2"),
     (_set("attrs", "format_version", "1.1"), r"format_version: 1.1 is not known", "version-text"),

@@ -2,8 +2,8 @@
 
 import pytest
 
-from flexsim import modelfile
-from flexsim.cli import main
+from flexsim.files import modelfile
+from flexsim.cli.app import main
 from flexsim.errors import ModelFileError
 
 GOOD = """

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from flexsim.errors import IntegrationError
-from flexsim.integrators import HHTAlpha, Newmark
-from flexsim.model import Channel, Model
+from flexsim.simulate.integrators import HHTAlpha, Newmark
+from flexsim.model.form import Channel, Model
 
 
 def oscillator(omega=2.0 * np.pi, mass=1.5, damping=0.0, constrained=False) -> Model:

@@ -7,10 +7,11 @@ import argparse
 import numpy as np
 import pytest
 
-from flexsim import archive, plotting
-from flexsim.commands import plot
+from flexsim.files import archive
+from flexsim.plots import runs as plotting
+from flexsim.cli import plot
 from flexsim.errors import ArchiveError, FlexsimError
-from flexsim.results import Result
+from flexsim.result import Result
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: A three-panel figure at 120 dpi is tens of kB; a blank or broken one is far smaller.

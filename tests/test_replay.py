@@ -5,22 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexsim.arms import ARMS
-from flexsim.effects import apply_effects
+from flexsim.model.arms import ARMS
+from flexsim.model.effects import apply_effects
 from flexsim.errors import FlexsimError
-from flexsim.measurement import Channel, Measurement, read
-from flexsim.replay import (
-    blas_threads,
-    converged_replay,
-    discretize,
-    linear_response,
-    replay,
-    simulate_outputs,
-    state_space,
-    synthesize,
-)
-from flexsim.simulate import simulate
-from flexsim.statics import static_outputs
+from flexsim.files.measurement import Channel, Measurement, read
+from flexsim.simulate.replay import blas_threads, converged_replay, discretize, linear_response, replay, simulate_outputs, state_space, synthesize
+from flexsim.simulate.driver import simulate
+from flexsim.linear.statics import static_outputs
 
 PARAMS = {"link.length": 0.9, "link.mass_per_length": 0.405, "link.EI": 2.9046, "hub.inertia": 0.01}
 OUTPUTS = ["hub_angle", "contact_force", "root_moment"]
@@ -201,7 +192,7 @@ def test_synthesize_noise_and_seed():
 
 
 def test_blas_threads_restores():
-    import flexsim.replay as rp
+    import flexsim.simulate.replay as rp
 
     libs = rp.blas_threads._libraries()
     before = [int(get()) for get, _ in libs]

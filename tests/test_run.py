@@ -11,8 +11,8 @@ import h5py
 import numpy as np
 import pytest
 
-from flexsim import archive, scenario
-from flexsim.cli import main
+from flexsim.files import archive, scenario
+from flexsim.cli.app import main
 from flexsim.errors import ScenarioError
 
 from conftest import REPO, SCENARIOS

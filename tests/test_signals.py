@@ -1,4 +1,4 @@
-"""Tests of flexsim.signals: values, derivatives, continuity, tables and spec errors."""
+"""Tests of flexsim.simulate.signals: values, derivatives, continuity, tables and spec errors."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexsim import measurement
-from flexsim import signals as S
+from flexsim.files import measurement
+from flexsim.simulate import signals as S
 from flexsim.errors import ScenarioError
 
 SHARED = Path(os.environ.get("FLEXSIM_SHARED", Path(__file__).resolve().parents[2] / "shared"))

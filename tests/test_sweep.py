@@ -7,9 +7,10 @@ import h5py
 import numpy as np
 import pytest
 
-from flexsim import cli, sweep
-from flexsim.arms import two_link
-from flexsim.commands import sweep as sweep_cmd
+from flexsim.cli import app as cli
+from flexsim.studies import sweep
+from flexsim.model.arms import two_link
+from flexsim.cli import sweep as sweep_cmd
 from flexsim.errors import FlexsimError
 
 from conftest import MODELS, REPO

@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 import scipy.linalg as la
 
-from flexsim import kinematics as kin
-from flexsim import modal, modelfile, simulate
-from flexsim.arms import ARMS, two_link
-from flexsim.cli import main
+from flexsim.model import kinematics as kin
+from flexsim.linear import modal
+from flexsim.files import modelfile
+from flexsim.simulate import driver as simulate
+from flexsim.model.arms import ARMS, two_link
+from flexsim.cli.app import main
 
 from conftest import MODELS
 
@@ -90,7 +92,7 @@ def test_matrices_from_the_kinetic_energy(basis, n):
     for name, part in arm.M_parts.items():  # R^T B R with B symmetric: symmetric to round-off
         np.testing.assert_allclose(part, part.T, rtol=0, atol=1e-15 * scale, err_msg=name)
     assert np.linalg.eigvalsh(arm.M)[0] > 0
-    # the θθ block is the rigid arm's mass matrix (flexsim.kinematics), to round-off
+    # the θθ block is the rigid arm's mass matrix (flexsim.model.kinematics), to round-off
     np.testing.assert_allclose(arm.block("theta", "theta"), kin.mass_matrix(arm.props, theta), rtol=1e-14, atol=0)
     # K: rigid modes Q_r = [1 0]^T exactly, K_ee positive definite
     np.testing.assert_array_equal(arm.K[:, :2], 0.0)
@@ -160,7 +162,7 @@ def test_modal_identities(basis, n):
     np.testing.assert_allclose(mq.c_alpha, mq.b_alpha + 0.8 * arm.J_e @ mq.qe_alpha, rtol=1e-13, atol=1e-16)
     np.testing.assert_allclose(mq.J_alpha, np.linalg.norm(mq.rho_alpha, axis=0) / np.linalg.norm(mq.b_alpha, axis=0),
                                rtol=1e-14)
-    # the same frequencies from the Model through flexsim.modal (full problem, rigid modes dropped there)
+    # the same frequencies from the Model through flexsim.linear.modal (full problem, rigid modes dropped there)
     model = two_link.build(GENERIC, n, (0.3, 1.1), basis)
     omega, _ = modal.natural_frequencies(model)
     np.testing.assert_allclose(omega, mq.omega, rtol=1e-9)
@@ -359,10 +361,10 @@ def test_modes_config_on_single_link(capsys):
 def test_model_file_configuration_and_the_measured_default(tmp_path):
     import numpy as np
 
-    from flexsim import compare as compare_mod
-    from flexsim import modelfile
+    from flexsim.judge import compare as compare_mod
+    from flexsim.files import modelfile
     from flexsim.errors import ModelFileError
-    from flexsim.replay import synthesize
+    from flexsim.simulate.replay import synthesize
 
     from conftest import MODELS
 

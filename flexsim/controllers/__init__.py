@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import PluginError, ScenarioError, located
-from ..modelfile import nearest
-from ..registry import Registry
-from .base import Controller, LinearRealization, close_loop_linear
+from flexsim.errors import PluginError, ScenarioError, located
+from flexsim.files.modelfile import nearest
+from flexsim.registry import Registry
+from flexsim.controllers.base import Controller, LinearRealization, close_loop_linear
 
 #: registry key -> controller class
 CONTROLLERS = Registry("controller")
@@ -26,9 +26,9 @@ register_controller = CONTROLLERS.register
 get_controller = CONTROLLERS.lookup
 
 
-from .liu2016 import PassivePD, PassivePDBeamCompensator, RootMomentInput  # noqa: E402
-from .pd import HubPD  # noqa: E402
-from . import damaren1998  # noqa: E402,F401  (registers rigid_inverse_dynamics, mu_tip_pd)
+from flexsim.controllers.liu2016 import PassivePD, PassivePDBeamCompensator, RootMomentInput  # noqa: E402
+from flexsim.controllers.pd import HubPD  # noqa: E402
+from flexsim.controllers import damaren1998  # noqa: E402,F401  (registers rigid_inverse_dynamics, mu_tip_pd)
 
 for _cls in (RootMomentInput, PassivePD, PassivePDBeamCompensator, HubPD):
     register_controller(_cls)
@@ -102,7 +102,7 @@ def close_loop(model, table: dict, signals: dict, scenario) -> tuple:
     base = Path(scenario.path).parent if scenario.path else Path(".")
     cls, params = _resolve(table, where, base)
     ctrl = cls(params)
-    from .liu2016 import warn
+    from flexsim.controllers.liu2016 import warn
 
     warn(ctrl.warnings(model, signals))
     if hasattr(ctrl, "augment"):

@@ -23,9 +23,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..errors import PluginError
-from ..model import Channel, Model
-from ..params import Parameter
+from flexsim.errors import PluginError
+from flexsim.model.form import Channel, Model
+from flexsim.params import Parameter
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ them once per step from its pre-step hook):
 
 ``rigid_inverse_dynamics``
     the feed-forward τ_inv(t) = M_θθ(θ_n) θ_n'' + h(θ_n, θ_n') of the rigid
-    arm with the same mass properties (:func:`flexsim.kinematics.inverse_dynamics`)
+    arm with the same mass properties (:func:`flexsim.model.kinematics.inverse_dynamics`)
     along the joint-space trajectory of sec. 5, for both joints,
 
         θ_n(t) = θ_d (t/T − sin(2π t/T)/(2π)),   0 <= t <= T,   θ_n = θ_d after,
@@ -50,10 +50,10 @@ import math
 
 import numpy as np
 
-from .. import kinematics
-from ..params import Parameter
-from . import register_controller
-from .base import Controller
+from flexsim.model import kinematics
+from flexsim.params import Parameter
+from flexsim.controllers import register_controller
+from flexsim.controllers.base import Controller
 
 #: end-effector reference channels written by both controllers, with units
 REFERENCE_OUTPUTS = {"tip_x_reference": "m", "tip_y_reference": "m"}
@@ -131,7 +131,7 @@ class RigidInverseDynamics(Controller):
         return kinematics.mass_matrix(props, theta) @ accel + kinematics.coriolis(props, theta, rate)
 
     def feedforward(self, t: float, params: dict) -> np.ndarray:
-        """τ_inv(t) [N m], shape (2,): :func:`flexsim.kinematics.inverse_dynamics` along θ_n(t)."""
+        """τ_inv(t) [N m], shape (2,): :func:`flexsim.model.kinematics.inverse_dynamics` along θ_n(t)."""
         theta, rate, accel, _, _ = self.trajectory(t, params)
         return self._inverse_dynamics(self.props(params), theta, rate, accel)
 

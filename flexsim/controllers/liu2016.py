@@ -30,10 +30,10 @@ import warnings as _warnings
 
 import numpy as np
 
-from ..errors import PluginError
-from ..model import Model
-from ..params import Parameter
-from .base import Controller, LinearRealization
+from flexsim.errors import PluginError
+from flexsim.model.form import Model
+from flexsim.params import Parameter
+from flexsim.controllers.base import Controller, LinearRealization
 
 #: k at which the passivity of ŝ G_fu is lost (Liu 2016, sec. 6)
 PASSIVITY_LIMIT_K = 0.730
@@ -52,7 +52,7 @@ def compensator_realization(plant: Model, k: float, modes: int):
     Each section (p²/z²)(ŝ² + z²)/(ŝ² + p²) = (p²/z²)[1 + (z² − p²)/(t_s² (s² + p²/t_s²))],
     p = ω_βn, z = ω_δn, has the states (x1, x1') with x1'' = −(p/t_s)² x1 + input.
     """
-    from ..exact.roots import beta_roots, delta_roots
+    from flexsim.exact.roots import beta_roots, delta_roots
 
     if modes < 1:
         raise PluginError(f"compensator_modes must be >= 1; got {modes}")
@@ -206,9 +206,9 @@ def _compensator_beam(plant: Model, elements: int):
     Returns (M, K, load per unit u, tip DOF index) on the DOFs
     (w_1, w_1', ..., w_N, w_N') (root clamped).
     """
-    from ..assembly import assemble_beam
-    from ..elements import linear_load
-    from ..mesh import BeamMesh
+    from flexsim.model.assembly import assemble_beam
+    from flexsim.model.elements import linear_load
+    from flexsim.model.mesh import BeamMesh
 
     p = plant.params
     length, rho, EI, Ih = p["link.length"], p["link.mass_per_length"], p["link.EI"], p["hub.inertia"]
@@ -262,7 +262,7 @@ class PassivePDBeamCompensator(Controller):
         """The closed loop: plant + compensator beam + PD constraint (class docstring)."""
         from dataclasses import replace as _replace
 
-        from ..model import Channel
+        from flexsim.model.form import Channel
 
         k, kp, kd = float(self.params["k"]), float(self.params["kp"]), float(self.params["kd"])
         if not kd > 0:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model import Model
-from ..params import Parameter
-from .base import Controller, LinearRealization
+from flexsim.model.form import Model
+from flexsim.params import Parameter
+from flexsim.controllers.base import Controller, LinearRealization
 
 
 class HubPD(Controller):

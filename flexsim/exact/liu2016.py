@@ -61,7 +61,7 @@ import numpy as np
 
 from scipy.optimize import brentq
 
-from .roots import alpha_roots, beta_roots, theta_roots
+from flexsim.exact.roots import alpha_roots, beta_roots, theta_roots
 
 __all__ = [
     "LIU2016_GAINS",
@@ -953,7 +953,7 @@ def _as_exponentials(lambda_d: Any) -> tuple[float, tuple[tuple[float, float], .
         except (TypeError, ValueError):
             raise TypeError(
                 "lambda_d must be (constant, [(amplitude, rate), ...]) or an object with "
-                f"'constant' and 'terms' (flexsim.signals.Exponentials); got {lambda_d!r}"
+                f"'constant' and 'terms' (flexsim.simulate.signals.Exponentials); got {lambda_d!r}"
             ) from None
     constant = float(constant)
     merged: dict[float, float] = {}
@@ -1011,7 +1011,7 @@ def closed_loop_response(
     lambda_d
         Desired contact force [N], λ_d(t) = constant + Σ a_i exp(−r_i t):
         ``(constant, [(a_i, r_i), ...])`` or an object with ``constant`` and
-        ``terms`` (:class:`flexsim.signals.Exponentials`); rates r_i [1/s] >= 0,
+        ``terms`` (:class:`flexsim.simulate.signals.Exponentials`); rates r_i [1/s] >= 0,
         distinct from −(closed-loop poles). Eq. 58 is :data:`LIU2016_LAMBDA_D`.
     t
         Output times [s], >= 0.

@@ -1,0 +1,50 @@
+"""Command line: ``flexsim <command> ...``; parses and calls library functions.
+
+Every user error (a bad file, a bad argument) is printed on one line and
+exits with code 2; a failed run exits with 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from flexsim import __version__
+from flexsim.cli.commands import COMMANDS
+from flexsim.errors import FlexsimError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="flexsim",
+        description="Simulate flexible robot arms, check them against exact solutions, hold them against measurements.",
+    )
+    parser.add_argument("--version", action="version", version=f"flexsim {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for module in COMMANDS:
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``flexsim`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except FlexsimError as exc:
+        print(f"flexsim {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"flexsim {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # output piped into a reader that stopped early (| head)
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

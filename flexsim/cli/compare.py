@@ -1,0 +1,110 @@
+"""``flexsim compare MODEL MEASUREMENT``: replay the measured inputs through the model and set outputs side by side."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from flexsim.cli.common import print_json
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="replay a measurement's inputs through a model; error per channel, where in time and frequency it fails",
+        description="Replay the measured inputs (with the file's input hold, from its initial state) through the "
+                    "model on a converged mesh and compare every output with its measured twin.",
+    )
+    p.add_argument("model", help="model file (TOML), e.g. models/liu2016.toml")
+    p.add_argument("measurement", help="measurement file (.h5 or .csv, shared/formats/measurement.md)")
+    p.add_argument("-o", "--output", metavar="REPORT_DIR",
+                   help="write a report directory (summary.md, figures, comparison.json); the comparison history "
+                        "is kept beside it in flexsim_history.json")
+    p.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    p.add_argument("--effects", action="append", metavar="FILE", default=[],
+                   help="Python file of user effects to load (repeatable)")
+    p.add_argument("--elements", type=int, help="beam elements to start from (default: the model file's mesh)")
+    p.add_argument("--no-refine", action="store_true",
+                   help="do not refine the mesh to convergence (only report the check against the doubled mesh)")
+    p.add_argument("--no-modes", action="store_true", help="skip the identification of natural frequencies")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=run)
+
+
+class Progress:
+    """Lines of progress on stderr, with the elapsed time."""
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self.start = time.perf_counter()
+
+    def __call__(self, text: str) -> None:
+        if self.enabled:
+            print(f"[{time.perf_counter() - self.start:6.1f} s] {text}", file=sys.stderr, flush=True)
+
+
+def load_inputs(args):
+    """Model spec and measurement of the command line (user effect files loaded first)."""
+    from flexsim.files import measurement as measurement_mod
+    from flexsim.files import modelfile
+    from flexsim.model.effects import load_user_effects
+    from flexsim.errors import FlexsimError
+
+    for file in args.effects:
+        load_user_effects(file)
+    spec = modelfile.load(args.model)
+    if getattr(args, "elements", None) is not None:
+        if args.elements < 1:
+            raise FlexsimError(f"--elements must be >= 1; got {args.elements}")
+        spec = spec.with_overrides({"mesh.elements": args.elements})
+    meas = measurement_mod.read(args.measurement)
+    return spec, meas
+
+
+def text_summary(comparison) -> str:
+    lines = [f"model {comparison.model_name} against {comparison.measurement_path}:", f"  {comparison.verdict()}"]
+    for c in comparison.channels.values():
+        lines.append(f"  {c.describe()}")
+    if comparison.modes:
+        lines.append("  modes (model f [Hz], zeta | data f [Hz], zeta):")
+        for r in comparison.modes:
+            flag = "" if r["identified"] else "  (poorly identified)"
+            lines.append(f"    {r['mode']}: {r['model_frequency_hz']:9.4g} {r['model_damping_ratio']:7.3g} | "
+                         f"{r['data_frequency_hz']:9.4g} {r['data_damping_ratio']:7.3g}{flag}")
+    if comparison.convergence is not None:
+        lines.append(f"  {comparison.convergence.describe()}")
+    if comparison.skipped:
+        lines.append(f"  not compared (no model channel): {', '.join(comparison.skipped)}")
+    return "\n".join(lines)
+
+
+def record_history(comparison, spec, measurement_path: str, report_dir: Path, command: str):
+    """Add the comparison to the archive beside the report; return (entries, archive path)."""
+    from flexsim.files import history
+
+    archive = history.archive_path(report_dir)
+    entry = history.entry_of(comparison, spec.text, command, str(report_dir))
+    entries = history.record(archive, measurement_path, entry)
+    return entries, archive
+
+
+def run(args) -> int:
+    from flexsim.judge.compare import compare_spec
+    from flexsim.plots.report import write_compare_report
+
+    progress = Progress(enabled=not args.quiet)
+    spec, meas = load_inputs(args)
+    comparison, _ = compare_spec(spec, meas, refine=not args.no_refine, modes=not args.no_modes, progress=progress)
+    if args.output:
+        out = Path(args.output)
+        entries, archive = record_history(comparison, spec, args.measurement, out, "compare")
+        path = write_compare_report(comparison, meas, out, entries, str(archive))
+        progress(f"report: {path}; history: {archive} ({len(entries)} model versions)")
+    if args.json:
+        print_json(comparison.to_dict())
+    else:
+        print(text_summary(comparison))
+        if args.output:
+            print(f"report: {Path(args.output) / 'summary.md'}")
+    return 0

@@ -1,0 +1,105 @@
+"""``flexsim diagnose MODEL MEASUREMENT``: find the missing effect, fit it, and (``--apply``) add it to the model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from flexsim.cli.common import print_json
+from flexsim.cli.compare import Progress, load_inputs, record_history
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "diagnose",
+        help="fit every candidate effect, judge it on held-out data, rank them; --apply writes the model with the winner",
+        description="For each candidate effect, fit its parameters on one time segment of the measurement and judge "
+                    "it on the other; rank by the error it removes. Verdict: the effect, 'none' (the model already "
+                    "matches to the noise) or 'unexplained'.",
+    )
+    p.add_argument("model", help="model file (TOML), e.g. models/liu2016.toml")
+    p.add_argument("measurement", help="measurement file (.h5 or .csv)")
+    p.add_argument("-o", "--output", metavar="REPORT_DIR", help="write a report directory (summary.md, figures, diagnosis.json)")
+    p.add_argument("--json", action="store_true",
+                   help='print {"verdict": ..., "ranking": [{"effect", "parameters", "uncertainty", "error_before", '
+                        '"error_after", "evidence"}, ...]}')
+    p.add_argument("--apply", nargs="?", const="", default=None, metavar="NEW_MODEL",
+                   help="write the model with the winning effect and its fitted parameters to NEW_MODEL "
+                        "(default: <model>+<effect>.toml beside the model file)")
+    p.add_argument("--effects", action="append", metavar="FILE", default=[],
+                   help="Python file of user effects, added to the candidates (repeatable)")
+    p.add_argument("--candidates", metavar="NAMES",
+                   help="comma-separated effect names to try (default: every registered effect)")
+    p.add_argument("--elements", type=int, help="beam elements to start from (default: the model file's mesh)")
+    p.add_argument("--no-refine", action="store_true", help="do not refine the mesh to convergence")
+    p.add_argument("--no-modes", action="store_true", help="skip the identification of natural frequencies")
+    p.add_argument("--jobs", type=int, metavar="N",
+                   help="worker processes fitting candidates side by side (default: the CPU count, at most 2)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=run)
+
+
+def default_applied_path(model_path: str, effect: str) -> Path:
+    path = Path(model_path)
+    return path.with_name(f"{path.stem}+{effect.replace(':', '_')}.toml")
+
+
+def run(args) -> int:
+    from flexsim.files import modelfile
+    from flexsim.judge.diagnose import applied_model_text, diagnose
+    from flexsim.model.effects import EFFECTS
+    from flexsim.errors import FlexsimError
+    from flexsim.plots.report import write_diagnose_report
+
+    progress = Progress(enabled=not args.quiet)
+    spec, meas = load_inputs(args)
+    names = None
+    if args.candidates:
+        names = [n.strip() for n in args.candidates.split(",") if n.strip()]
+        unknown = [n for n in names if n not in EFFECTS]
+        if unknown:
+            raise FlexsimError(f"--candidates: unknown effect {unknown[0]!r}; known: {', '.join(sorted(EFFECTS))}")
+    if args.jobs is not None and args.jobs < 1:
+        raise FlexsimError(f"--jobs must be >= 1; got {args.jobs}")
+    diagnosis = diagnose(spec, meas, names=names, refine=not args.no_refine, modes=not args.no_modes,
+                         progress=progress, workers=args.jobs)
+    applied_path = None
+    if args.apply is not None:
+        if diagnosis.winner is None:
+            progress(f"--apply: nothing written (verdict {diagnosis.verdict!r})")
+        else:
+            target = Path(args.apply) if args.apply else default_applied_path(args.model, diagnosis.winner.candidate.name)
+            text = applied_model_text(spec, diagnosis.winner, args.measurement, name=target.stem, target=target)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_text(text, encoding="utf-8")
+            modelfile.build(modelfile.load(target))  # the file it wrote must load and build
+            applied_path = str(target)
+            progress(f"wrote {target}: {spec.name} with {diagnosis.winner.candidate.label}")
+    if args.output:
+        out = Path(args.output)
+        entries, archive = record_history(diagnosis.nominal, spec, args.measurement, out, "diagnose")
+        if applied_path and diagnosis.final is not None:
+            applied_spec = modelfile.load(applied_path)
+            diagnosis.final.model_name = applied_spec.name
+            diagnosis.final.model_path = applied_path
+            entries, archive = record_history(diagnosis.final, applied_spec, args.measurement, out, "diagnose --apply")
+        path = write_diagnose_report(diagnosis, meas, out, entries, str(archive), applied_path)
+        progress(f"report: {path}")
+    if args.json:
+        print_json(diagnosis.to_json())
+        return 0
+    print(f"verdict: {diagnosis.verdict}")
+    print(f"  {diagnosis.description}")
+    print(f"  error before (mean RMS error / RMS signal): {diagnosis.error_before:.4g}")
+    print("  ranking (held-out error in noise units; parameters fitted on the whole record for the best):")
+    for k, fit in enumerate(diagnosis.ranking, start=1):
+        if fit.failure:
+            print(f"  {k:2d}. {fit.candidate.label}: could not be fitted ({fit.failure})")
+            continue
+        params = ", ".join(f"{n} = {v:.4g} ± {fit.uncertainty.get(n, float('nan')):.2g}" for n, v in fit.parameters.items())
+        print(f"  {k:2d}. {fit.candidate.label:34s} {params:38s} held-out {fit.score:9.3g}  "
+              f"removed {100 * fit.removed:5.1f} %  error after {fit.error_after:.4g}")
+    if applied_path:
+        print(f"model with the effect: {applied_path}")
+    if args.output:
+        print(f"report: {Path(args.output) / 'summary.md'}")
+    return 0

@@ -1,0 +1,171 @@
+"""``flexsim modes MODEL``: natural frequencies of the FE model beside the exact ones.
+
+For the two-link arm (Damaren 1998) the frequencies are those of the
+unconstrained modes at a configuration θ̄ (``--config theta2=90deg``, default
+θ̄ = (0, 90°)), with the tip-motion ratio J_α of each mode (eq. 33).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flexsim.linear import modal
+from flexsim.files import modelfile
+from flexsim.model.arms import ARMS
+from flexsim.errors import FlexsimError
+from flexsim.cli.common import parse_assignments, print_json
+
+#: configuration keys of the two-link arm -> index in θ̄
+CONFIG_KEYS = {"theta1": 0, "theta2": 1}
+#: accepted angle units (suffix of a --config value) -> radians per unit
+ANGLE_UNITS = {"deg": math.pi / 180, "rad": 1.0}
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("modes", help="natural frequencies [Hz] of a model, beside the exact ones where known")
+    p.add_argument("model", help="model file (TOML), e.g. models/liu2016.toml")
+    p.add_argument("--elements", type=int, help="beam elements per link (overrides mesh.elements)")
+    p.add_argument("--count", type=int, default=6, help="how many frequencies (default 6)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a model parameter, e.g. link.EI=3.0")
+    p.add_argument("--config", action="append", metavar="KEY=ANGLE",
+                   help="two-link configuration: theta1=..., theta2=... in rad, or with a unit, 90deg (default theta1=0, theta2=90deg)")
+    p.add_argument("--basis", choices=("hermite", "cantilever", "linear"),
+                   help="two-link link discretization (default hermite): Hermite elements, exact cantilever modes "
+                        "(--elements per link), or one linear shape on a root spring (always 1 per link)")
+    p.add_argument("--mu", type=float, default=1.0, help="two-link: the mu of the mu-tip output vectors c_alpha (default 1)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=run)
+
+
+def parse_angle(text: object, where: str) -> float:
+    """An angle [rad] from a number (radians) or text with a unit: ``"90deg"``, ``"1.2rad"``."""
+    if isinstance(text, (int, float)) and not isinstance(text, bool):
+        return float(text)
+    s = str(text).strip()
+    for unit, factor in ANGLE_UNITS.items():
+        if s.endswith(unit):
+            try:
+                return float(s[: -len(unit)]) * factor
+            except ValueError:
+                break
+    raise FlexsimError(f"{where}: {text!r} is not an angle; give radians (1.5708) or a unit, e.g. 90deg")
+
+
+def parse_configuration(items: list[str] | None, arm: str) -> tuple[float, float] | None:
+    """θ̄ [rad] from ``--config`` assignments (``["theta2=90deg"]``); None when none are given."""
+    if not items:
+        return None
+    if arm != "two_link":
+        raise FlexsimError(f"--config: arm {arm!r} has no configuration to linearize about; it applies to two_link models")
+    from flexsim.model.arms.two_link import DEFAULT_CONFIGURATION
+
+    theta = list(DEFAULT_CONFIGURATION)
+    for key, value in parse_assignments(items, "--config").items():
+        if key not in CONFIG_KEYS:
+            raise FlexsimError(f"--config {key}: unknown configuration key; known: {', '.join(CONFIG_KEYS)}")
+        theta[CONFIG_KEYS[key]] = parse_angle(value, f"--config {key}")
+    return tuple(theta)
+
+
+def _finite_or_none(values) -> list:
+    """Values as a list, with infinities as None (JSON has no infinity)."""
+    return [None if not np.isfinite(v) else float(v) for v in np.asarray(values, dtype=float)]
+
+
+def frequencies(spec: modelfile.ModelSpec, count: int, theta=None, basis: str | None = None, mu: float = 1.0) -> dict:
+    """FE and exact natural frequencies [Hz] of a model spec; for two_link also J_α and the configuration.
+
+    Parameters
+    ----------
+    spec
+        The model.
+    count
+        How many modes.
+    theta
+        Two-link configuration θ̄ [rad] (default (0, π/2)).
+    basis
+        Two-link link discretization (default ``hermite``).
+    mu
+        μ of the c_α vectors (two-link).
+    """
+    if spec.arm == "two_link":
+        return _two_link_frequencies(spec, count, theta, basis or "hermite", mu)
+    if theta is not None or basis is not None:
+        raise FlexsimError(f"--config and --basis apply to two_link models; {spec.name} is {spec.arm}")
+    model = modelfile.build(spec)
+    omega, _ = modal.natural_frequencies(model, count)
+    exact = None
+    arm = ARMS[spec.arm]
+    if hasattr(arm, "exact_frequencies") and not spec.effects:
+        exact = arm.exact_frequencies(spec.params, count)
+    return {
+        "model": spec.name,
+        "elements": spec.elements,
+        "frequencies_hz": (omega / (2 * np.pi)).tolist(),
+        "exact_frequencies_hz": None if exact is None else (np.asarray(exact) / (2 * np.pi)).tolist(),
+    }
+
+
+def _two_link_frequencies(spec: modelfile.ModelSpec, count: int, theta, basis: str, mu: float) -> dict:
+    from flexsim.model import kinematics
+    from flexsim.model.arms import two_link
+
+    if spec.effects:
+        raise FlexsimError(f"{spec.name}: modes of a two_link model with effects are not supported; remove [[effects]]")
+    theta = two_link.DEFAULT_CONFIGURATION if theta is None else tuple(theta)
+    elements = 1 if basis == "linear" else spec.elements
+    try:
+        mq = two_link.modal_quantities(spec.params, elements, theta, mu=mu, basis=basis)
+    except ValueError as exc:
+        raise FlexsimError(f"{spec.name}: {exc}") from None
+    k = slice(0, count)
+    return {
+        "model": spec.name,
+        "arm": spec.arm,
+        "elements": elements,
+        "basis": basis,
+        "configuration_rad": {"theta1": theta[0], "theta2": theta[1]},
+        "tip_position_m": kinematics.forward(mq.arm.props, theta).tolist(),
+        "mu": mu,
+        "frequencies_hz": _finite_or_none(mq.frequencies_hz[k]),
+        "J_alpha": mq.J_alpha[k].tolist(),
+        "b_alpha": mq.b_alpha[:, k].T.tolist(),
+        "c_alpha": mq.c_alpha[:, k].T.tolist(),
+        "exact_frequencies_hz": None,
+    }
+
+
+def run(args) -> int:
+    spec = modelfile.load(args.model)
+    overrides = parse_assignments(args.set)
+    if args.elements is not None:
+        overrides["mesh.elements"] = args.elements
+    if overrides:
+        spec = spec.with_overrides(overrides)
+    if args.count < 1:
+        raise FlexsimError(f"--count must be >= 1; got {args.count}")
+    theta = parse_configuration(args.config, spec.arm)
+    data = frequencies(spec, args.count, theta, args.basis, args.mu)
+    if args.json:
+        print_json(data)
+        return 0
+    if spec.arm == "two_link":
+        cfg = data["configuration_rad"]
+        print(f"model {data['model']} ({spec.arm}), {data['elements']} {'modes' if data['basis'] == 'cantilever' else 'elements'} "
+              f"per link ({data['basis']}), theta1 = {math.degrees(cfg['theta1']):g} deg, theta2 = {math.degrees(cfg['theta2']):g} deg")
+        print(f"{'mode':>4}  {'f [Hz]':>14}  {'J_alpha':>12}")
+        for i, (f, j) in enumerate(zip(data["frequencies_hz"], data["J_alpha"])):
+            print(f"{i + 1:>4}  {'inf' if f is None else f'{f:14.6f}':>14}  {j:>12.6g}")
+        return 0
+    print(f"model {data['model']} ({spec.arm}), {data['elements']} elements per link")
+    exact = data["exact_frequencies_hz"]
+    header = f"{'mode':>4}  {'FE [Hz]':>14}" + (f"  {'exact [Hz]':>14}  {'rel. error':>10}" if exact else "")
+    print(header)
+    for i, f in enumerate(data["frequencies_hz"]):
+        line = f"{i + 1:>4}  {f:>14.6f}"
+        if exact and i < len(exact):
+            line += f"  {exact[i]:>14.6f}  {abs(f - exact[i]) / exact[i]:>10.2e}"
+        print(line)
+    return 0

@@ -1,0 +1,73 @@
+"""``flexsim run SCENARIO``: simulate, print a summary, write the archive."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from flexsim.simulate import runner
+from flexsim.files import scenario
+from flexsim.cli.common import parse_assignments
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("run", help="run a scenario file and write its HDF5 archive")
+    p.add_argument("scenario", help="scenario file (TOML), e.g. scenarios/liu2016_open_loop.toml")
+    p.add_argument("-o", "--output", help="archive path (default results/<scenario name>.h5)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a scenario key (solver.dt=1e-4) or a model parameter (link.EI=3.0)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=run)
+
+
+class Progress:
+    """Progress on stderr for runs longer than a second: percent done and simulated time."""
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self.start = time.perf_counter()
+        self.shown = False
+
+    def __call__(self, fraction: float, t: float) -> None:
+        if not self.enabled or time.perf_counter() - self.start < 1.0:
+            return
+        end = "\r" if sys.stderr.isatty() else "\n"
+        print(f"  {100 * fraction:5.1f} %  t = {t:.4g} s  ({time.perf_counter() - self.start:.1f} s wall)", end=end,
+              file=sys.stderr, flush=True)
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown and sys.stderr.isatty():
+            print(file=sys.stderr)
+
+
+def summary(result) -> str:
+    """Final and peak values of each channel, and the wall time."""
+    lines = [f"{'channel':<26} {'unit':<6} {'final':>13} {'peak |.|':>13}"]
+    for name, values in result.channels.items():
+        unit = result.units.get(name, "")
+        lines.append(f"{name:<26} {unit:<6} {values[-1]:>13.6g} {np.abs(values).max():>13.6g}")
+    lines.append(f"wall time {result.metadata.get('wall_time', float('nan')):.3f} s; "
+                 f"{result.metadata.get('stats', {}).get('steps', '?')} steps")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    from flexsim.files import archive
+
+    sc = scenario.load(args.scenario, parse_assignments(args.set))
+    progress = Progress(enabled=not args.quiet)
+    try:
+        result = runner.run(sc, progress=progress)
+    finally:
+        progress.close()
+    out = Path(args.output) if args.output else Path("results") / f"{sc.name}.h5"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    archive.write(result, out, provenance={"command_line": ["flexsim", *sys.argv[1:]]})
+    print(f"scenario {sc.name}: {result.message or 'finished'}")
+    print(summary(result))
+    print(f"archive: {out}")
+    return 0 if result.success else 1

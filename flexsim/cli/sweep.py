@@ -1,0 +1,89 @@
+"""``flexsim sweep TARGET --vary KEYS --values RANGE``: a parameter sweep, its archive and its figure.
+
+TARGET is a model file (modal sweep: frequencies, and J_α for the two-link
+arm) or a scenario file (run sweep: final, peak and RMS of every channel).
+Damaren (1998), Fig. 2 (J_α against m_t/m_ℓ)::
+
+    flexsim sweep models/damaren1998.toml --vary tip1.mass,tip2.mass --per link1.mass \\
+        --values 0.1:100:31:log --set tip1.inertia=0 --set tip2.inertia=0 \\
+        --set rotor1.inertia=0 --set rotor2.inertia=0 --basis cantilever --elements 2 --count 4
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from flexsim.studies import sweep as sweep_mod
+from flexsim.errors import FlexsimError
+from flexsim.cli.common import parse_assignments
+from flexsim.cli.modes import parse_configuration
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("sweep", help="sweep model or scenario parameters over a range; one archive and a figure")
+    p.add_argument("target", help="model file (modes at each point) or scenario file (a run at each point)")
+    p.add_argument("--vary", required=True, metavar="KEY[,KEY...]",
+                   help="key(s) set to each swept value, e.g. tip1.mass,tip2.mass; config.theta2 for the two-link configuration")
+    p.add_argument("--values", required=True, metavar="RANGE",
+                   help="START:STOP:N (linear), START:STOP:N:log (geometric) or a list a,b,c")
+    p.add_argument("--per", default="", metavar="EXPR",
+                   help="unit of the values: key = value * EXPR, a product of parameters, numbers, deg, pi, "
+                        "e.g. link1.mass or tip1.mass*link1.length^2 (default 1)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override at every point, e.g. tip1.inertia=0")
+    p.add_argument("--config", action="append", metavar="KEY=ANGLE", help="two-link configuration of a modal sweep, e.g. theta2=90deg")
+    p.add_argument("--basis", choices=("hermite", "cantilever", "linear"), help="two-link link discretization (default hermite)")
+    p.add_argument("--elements", type=int, help="elements (or cantilever modes) per link, overrides mesh.elements")
+    p.add_argument("--count", type=int, default=4, help="modes per point of a modal sweep (default 4)")
+    p.add_argument("--mu", type=float, default=1.0, help="mu of the two-link c_alpha vectors (default 1)")
+    p.add_argument("-o", "--output", help="sweep archive (default results/<target stem>-<key>.h5)")
+    p.add_argument("--jobs", type=int, help="local worker processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run the points on this Dask scheduler (needs dask.distributed)")
+    p.add_argument("--overwrite", action="store_true", help="discard an archive at the output path that holds another sweep")
+    p.add_argument("--plot", action="append", metavar="QUANTITY", help="quantity to plot (repeatable; default J_alpha and frequencies_hz, or the channel peaks)")
+    p.add_argument("--no-plot", action="store_true", help="write no figure")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=run)
+
+
+def _target_arm(path: str) -> str:
+    import tomllib
+
+    try:
+        return str(tomllib.loads(Path(path).read_text(encoding="utf-8")).get("arm", ""))
+    except (OSError, tomllib.TOMLDecodeError):
+        return ""  # sweep.plan reports the file's fault
+
+
+def run(args) -> int:
+    keys = tuple(k.strip() for k in args.vary.split(",") if k.strip())
+    values, spacing = sweep_mod.parse_values(args.values)
+    overrides = parse_assignments(args.set)
+    if args.elements is not None:
+        overrides["mesh.elements"] = args.elements
+    if args.count < 1:
+        raise FlexsimError(f"--count must be >= 1; got {args.count}")
+    if args.jobs is not None and args.jobs < 1:
+        raise FlexsimError(f"--jobs must be >= 1; got {args.jobs}")
+    config = parse_configuration(args.config, _target_arm(args.target)) if args.config else None
+    sw = sweep_mod.plan(args.target, keys, values, spacing=spacing, per=args.per, overrides=overrides, config=config,
+                        basis=args.basis, count=args.count, mu=args.mu)
+    out = Path(args.output) if args.output else Path("results") / f"{sw.name}.h5"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+
+    def progress(done: int, total: int, reused: int) -> None:
+        if not args.quiet:
+            print(f"  {done}/{total} points ({reused} reused)  {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+
+    where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{args.jobs or 'all'} local core(s)"
+    print(f"sweep {sw.name}: {sw.kind}, {len(sw.values)} points of {sw.label}, on {where}")
+    state = sweep_mod.run(sw, out, jobs=args.jobs, scheduler=args.scheduler, overwrite=args.overwrite, progress=progress)
+    print(f"archive: {out}  ({int(state.done.sum())} points, {time.perf_counter() - t0:.2f} s wall)")
+    if not args.no_plot:
+        png = sweep_mod.plot(state, out.with_suffix(".png"), args.plot)
+        print(f"figure: {png}")
+    for i in state.failed:
+        print(f"point {i} ({sw.label} = {state.values[i]:g}) failed: {state.errors[i]}", file=sys.stderr)
+    return 1 if state.failed else 0

@@ -1,0 +1,1 @@
+"""The model against a measurement: residual statistics, modal identification, compare, diagnose."""

@@ -1,0 +1,67 @@
+"""The actuator: a first-order lag between the commanded and the applied torque."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from flexsim.errors import PluginError
+from flexsim.model.form import Channel, Model
+from flexsim.model.effects.base import Effect, EffectContext, EffectOption, EffectParameter
+
+
+class ActuatorLag(Effect):
+    """First-order lag T τ_a' + τ_a = τ between the commanded torque τ (the file's input) and the applied τ_a.
+
+    The input column of ``hub_torque`` in B moves to a first-order state τ_a
+    (F_z), driven by the command (B_z = 1/T, A_z = −1/T): the current loop and
+    amplifier of a DC drive, whose electrical time constant L/R sets T
+    (Franklin, Powell & Emami-Naeini, *Feedback Control of Dynamic Systems*,
+    sec. 2.3). The ``hub_torque`` channel stays the command, as recorded;
+    ``hub_torque_applied`` reads τ_a. Channels that read the input r directly
+    keep reading the command. Initial state: τ_a = 0 at rest, τ_a = τ at
+    equilibrium.
+    """
+
+    name = "actuator_lag"
+    title = "first-order lag of the actuator torque"
+    parameters = (
+        EffectParameter("time_constant", "s", 1e-3, (1e-6, 1.0),
+                        "time constant T of T τ_a' + τ_a = τ", aliases=("T", "tau")),
+    )
+    options = (EffectOption("input", "", "hub_torque", "the commanded input that lags", kind="text"),)
+    arms = ("constrained_single_link", "two_link")
+    stage = 2
+    signature = "response delayed and attenuated more the higher the frequency (phase lag ωT), statics unchanged"
+
+    def key(self, options: dict) -> str:
+        return f"{self.name}[{self.option_values(options)['input']}]"
+
+    def label(self, options: dict) -> str:
+        name = self.option_values(options)["input"]
+        return self.name if name == "hub_torque" else f"actuator_lag on {name}"
+
+    def candidate_options(self, model: Model, outputs: list[str]) -> list[dict]:
+        return [{"input": name} for name in model.inputs]
+
+    def apply(self, model: Model, values: dict, context: EffectContext) -> Model:
+        T = float(values["time_constant"])
+        name = values.get("input", "hub_torque")
+        if name not in model.inputs:
+            raise PluginError(f"{context.where}: actuator_lag input {name!r} is not an input of the model; "
+                              f"inputs: {list(model.inputs)}")
+        j = model.inputs.index(name)
+        B = model.block("B")
+        column = B[:, j].copy()
+        B = B.copy()
+        B[:, j] = 0.0
+        b_z = np.zeros((1, model.nr))
+        b_z[0, j] = 1.0 / T
+        A_rows = np.zeros((1, model.n1 + 1))
+        A_rows[0, -1] = -1.0 / T
+        new = replace(model, B=B).add_first_order_states([f"{name}_applied"], A_rows, B_z=b_z, F_z=column[:, None])
+        z = np.zeros(new.n1)
+        z[-1] = 1.0
+        unit = model.channels[name].unit if name in model.channels else "N m"
+        return new.with_channel(Channel(f"{name}_applied", unit, z=z, doc=f"applied {name} after the actuator lag"))

@@ -1,0 +1,1 @@
+"""Figures: the standard layouts of runs, and the figures of comparison and diagnosis reports."""

@@ -1,0 +1,460 @@
+"""Report directories of ``flexsim compare`` and ``flexsim diagnose``: figures and a Markdown summary.
+
+A compare report holds ``summary.md`` (open it in any Markdown viewer),
+``comparison.json`` (every number of the summary), and the figures:
+
+* ``overlay_<channel>.png``: measured and simulated, the residual with the
+  ±noise band, and the residual's RMS per time window against the noise
+  threshold (failing windows shaded);
+* ``spectrum_<channel>.png``: the residual's power spectral density against
+  the noise floor and the failure threshold (failing bands shaded);
+* ``frf.png``: input-output frequency responses |Y/U| of the data and of the
+  model (same estimator, so the same bias);
+* ``modes.png``: natural frequencies and damping ratios, model and data;
+* ``history.png``: error against model version (the archive beside the report).
+
+A diagnose report adds ``ranking.png`` (held-out error of every candidate),
+``winner_<channel>.png`` (the residual before and after the winning
+effect), ``diagnosis.json``, and the compare figures of the nominal model
+(``nominal/``) and of the model with the winner (``applied/``).
+
+Figures use matplotlib's object interface with the Agg canvas (no pyplot,
+no display), as ``flexsim.plots.runs``, with fixed margins (the constrained
+layout engine took half the writing time of a report).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from scipy import signal as sps
+
+from flexsim import __version__
+
+
+def _save(fig: Figure, path: Path) -> str:
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=110)
+    return path.name
+
+
+def _json_default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        return obj.item()
+    raise TypeError(f"not JSON serializable: {type(obj).__name__}")
+
+
+def write_json(data, path: str | os.PathLike) -> None:
+    """Write ``data`` as JSON (numpy values converted, non-finite numbers as null)."""
+    text = json.dumps(_finite(data), indent=1, default=_json_default)
+    Path(path).write_text(text + "\n", encoding="utf-8")
+
+
+def _finite(obj):
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def overlay_figure(time: np.ndarray, ch, label: str = "model") -> Figure:
+    """Measured vs simulated, residual with ±σ, and windowed RMS/σ of one channel."""
+    fig = Figure(figsize=(8.5, 7.0))
+    fig.subplots_adjust(left=0.11, right=0.97, top=0.95, bottom=0.07, hspace=0.12)
+    ax1, ax2, ax3 = fig.subplots(3, 1, sharex=True, gridspec_kw={"height_ratios": [2, 1.5, 1]})
+    ax1.plot(time, ch.measured, color="k", lw=0.8, label="measured")
+    ax1.plot(time, ch.simulated, color="tab:red", lw=0.8, alpha=0.85, label=label)
+    ax1.set_ylabel(f"{ch.name} [{ch.unit}]")
+    ax1.legend(fontsize=8, loc="best")
+    ax1.set_title(f"{ch.name}: RMS error {ch.error:.3g} of the signal, {ch.error_noise:.3g} x noise", fontsize=10)
+    ax2.plot(time, ch.residual, color="tab:blue", lw=0.6, label="residual (measured - model)")
+    ax2.axhspan(-ch.noise_std, ch.noise_std, color="0.8", alpha=0.7, label=f"±noise std ({ch.noise_source})")
+    for interval in ch.failing:
+        for ax in (ax2, ax3):
+            ax.axvspan(interval.t_start, interval.t_end, color="tab:orange", alpha=0.15)
+    ax2.set_ylabel(f"residual [{ch.unit}]")
+    ax2.legend(fontsize=8, loc="best")
+    ax3.step(ch.window_times, ch.window_ratio, where="mid", color="tab:blue", label="window RMS / noise")
+    ax3.axhline(ch.window_threshold, color="tab:orange", ls="--", lw=1, label="what noise explains (p = 0.999)")
+    ax3.set_yscale("log")
+    ax3.set_ylabel("RMS / noise")
+    ax3.set_xlabel("time [s]")
+    ax3.legend(fontsize=8, loc="best")
+    return fig
+
+
+def spectrum_figure(ch, fs: float) -> Figure:
+    """Residual PSD against the noise floor, with the measured signal's PSD for scale."""
+    fig = Figure(figsize=(8.5, 4.5))
+    fig.subplots_adjust(left=0.1, right=0.97, top=0.92, bottom=0.12)
+    ax = fig.add_subplot(1, 1, 1)
+    n = ch.measured.size
+    nperseg = int(min(n, max(16, 2 ** int(round(math.log2(max(n / 6.0, 16)))))))
+    f, p_meas = sps.welch(ch.measured - np.mean(ch.measured), fs=fs, nperseg=nperseg, noverlap=nperseg // 2)
+    ax.semilogy(f, p_meas, color="0.6", lw=0.8, label="measured signal")
+    ax.semilogy(ch.frequency, ch.psd, color="tab:blue", lw=1.0, label="residual")
+    ax.axhline(ch.psd_noise, color="k", ls="--", lw=1, label="noise floor 2σ²/fs")
+    ax.axhline(ch.psd_noise * ch.psd_threshold, color="tab:orange", ls=":", lw=1, label="failure threshold")
+    for band in ch.bands:
+        ax.axvspan(band.f_lo, band.f_hi, color="tab:orange", alpha=0.15)
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel(f"PSD [{ch.unit}²/Hz]")
+    ax.set_xlim(0, fs / 2)
+    ax.set_title(f"{ch.name}: where in frequency the residual exceeds the noise", fontsize=10)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def frequency_response(time: np.ndarray, u: np.ndarray, y: np.ndarray, nperseg: int | None = None):
+    """H1 estimate |Y/U| (Welch cross-spectra of the differenced signals, Hann window)."""
+    fs = 1.0 / float(np.median(np.diff(time)))
+    du, dy = np.diff(u), np.diff(y)
+    n = du.size
+    nperseg = nperseg or int(min(n, 2 ** int(math.log2(max(n / 2.0, 16)))))
+    f, puu = sps.welch(du, fs=fs, nperseg=nperseg, noverlap=nperseg // 2, detrend=False)
+    _, pyu = sps.csd(dy, du, fs=fs, nperseg=nperseg, noverlap=nperseg // 2, detrend=False)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = np.abs(pyu / puu)
+    keep = puu > 1e-3 * puu.max()
+    return f[keep], h[keep]
+
+
+def frf_figure(comparison, measurement) -> Figure:
+    """Frequency responses of data and model, one panel per output channel."""
+    names = list(comparison.channels)
+    fig = Figure(figsize=(8.5, 2.6 * len(names) + 0.6))
+    fig.subplots_adjust(left=0.12, right=0.97, top=0.95, bottom=0.07, hspace=0.1)
+    axes = np.atleast_1d(fig.subplots(len(names), 1, sharex=True))
+    inputs = [n for n, c in measurement.channels.items() if c.role == "input"]
+    u = measurement.channels[inputs[0]].values if inputs else None
+    for ax, name in zip(axes, names):
+        ch = comparison.channels[name]
+        if u is None:
+            continue
+        f, hm = frequency_response(comparison.time, u, ch.measured)
+        _, hs = frequency_response(comparison.time, u, ch.simulated)
+        ax.semilogy(f, hm, color="k", lw=0.8, label="data")
+        ax.semilogy(f, hs, color="tab:red", lw=0.8, alpha=0.85, label="model")
+        ax.set_ylabel(f"|{name}/{inputs[0]}|")
+        ax.legend(fontsize=8)
+        ax.grid(True, which="both", alpha=0.3)
+    for row in comparison.modes:
+        for ax in axes:
+            ax.axvline(row["model_frequency_hz"], color="tab:red", lw=0.5, ls=":")
+    axes[-1].set_xlabel("frequency [Hz]")
+    axes[0].set_title("input-output frequency response (H1 estimate; dotted: model natural frequencies)", fontsize=10)
+    return fig
+
+
+def modes_figure(modes: list[dict]) -> Figure:
+    """Damping ratio against natural frequency: model eigenvalues and modes identified from the data."""
+    fig = Figure(figsize=(7.0, 4.5))
+    fig.subplots_adjust(left=0.12, right=0.97, top=0.92, bottom=0.12)
+    ax = fig.add_subplot(1, 1, 1)
+    fm = [r["model_frequency_hz"] for r in modes]
+    zm = [max(r["model_damping_ratio"], 1e-5) for r in modes]
+    ax.plot(fm, zm, "s", color="tab:red", mfc="none", label="model (eigenvalues)")
+    good = [r for r in modes if r["identified"]]
+    bad = [r for r in modes if not r["identified"]]
+    if good:
+        ax.errorbar([r["data_frequency_hz"] for r in good], [max(r["data_damping_ratio"], 1e-5) for r in good],
+                    xerr=[r["data_frequency_std"] for r in good], yerr=[r["data_damping_std"] for r in good],
+                    fmt="o", color="k", label="data (identified)")
+    if bad:
+        ax.plot([r["data_frequency_hz"] for r in bad], [max(r["data_damping_ratio"], 1e-5) for r in bad], "x",
+                color="0.5", label="data (poorly identified)")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("natural frequency [Hz]")
+    ax.set_ylabel("damping ratio")
+    ax.set_title("modes: model against data", fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def ranking_figure(diagnosis) -> Figure:
+    """Held-out error of every candidate (x noise), with the nominal error and the noise level."""
+    fits = [f for f in diagnosis.ranking if not f.failure]
+    fig = Figure(figsize=(8.0, 0.45 * len(fits) + 1.6))
+    fig.subplots_adjust(left=0.33, right=0.97, top=1 - 0.5 / (0.45 * len(fits) + 1.6), bottom=0.7 / (0.45 * len(fits) + 1.6))
+    ax = fig.add_subplot(1, 1, 1)
+    labels = [f.candidate.label for f in fits][::-1]
+    scores = [f.score for f in fits][::-1]
+    colors = ["tab:green" if f is diagnosis.winner else "tab:blue" for f in fits][::-1]
+    ax.barh(labels, scores, color=colors)
+    nominal = float(np.sqrt(np.mean(np.square(list(diagnosis.heldout_nominal.values())))))
+    ax.axvline(nominal, color="tab:red", ls="--", lw=1, label=f"nominal model ({nominal:.3g})")
+    ax.axvline(1.0, color="k", ls=":", lw=1, label="noise level")
+    ax.set_xscale("log")
+    ax.set_xlabel("held-out RMS residual / noise_std (data the fit did not see)")
+    ax.set_title(f"candidates ranked; verdict: {diagnosis.verdict}", fontsize=10)
+    ax.legend(fontsize=8, loc="lower right")
+    return fig
+
+
+def winner_figure(nominal_ch, final_ch, time: np.ndarray, label: str, t_split: float) -> Figure:
+    """The residual of one channel before and after the winning effect."""
+    fig = Figure(figsize=(8.5, 3.8))
+    fig.subplots_adjust(left=0.1, right=0.97, top=0.91, bottom=0.13)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(time, nominal_ch.residual, color="tab:red", lw=0.6, alpha=0.8,
+            label=f"nominal ({nominal_ch.error_noise:.3g} x noise)")
+    ax.plot(time, final_ch.residual, color="tab:green", lw=0.6, label=f"with {label} ({final_ch.error_noise:.3g} x noise)")
+    ax.axhspan(-nominal_ch.noise_std, nominal_ch.noise_std, color="0.8", alpha=0.7, label="±noise std")
+    ax.axvline(t_split, color="k", ls="--", lw=1, label="fit | held out")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"residual [{nominal_ch.unit}]")
+    ax.set_title(f"{nominal_ch.name}: residual before and after", fontsize=10)
+    ax.legend(fontsize=8)
+    return fig
+
+
+# --------------------------------------------------------------------------- Markdown
+
+
+def _g(x, fmt="{:.3g}") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return fmt.format(x)
+
+
+def channel_table(comparison) -> str:
+    rows = ["| channel | RMS error / RMS signal | RMS error / noise | noise std | fails in time | fails in frequency | residual white |",
+            "|---|---|---|---|---|---|---|"]
+    for c in comparison.channels.values():
+        times = ", ".join(f"{i.t_start:.2f}–{i.t_end:.2f} s" for i in c.failing[:3]) or "nowhere"
+        if len(c.failing) > 3:
+            times += f" (+{len(c.failing) - 3})"
+        bands = ", ".join(f"{b.f_lo:.3g}–{b.f_hi:.3g} Hz ({100 * b.fraction:.0f} %)" for b in c.bands[:3]) or "nowhere"
+        white = f"yes (p = {c.ljung_box_p:.2g})" if c.white else f"no (p = {c.ljung_box_p:.2g}, lag-1 corr. {c.lag1:.2f})"
+        rows.append(f"| `{c.name}` | {c.error:.3g} | **{c.error_noise:.3g}** | {c.noise_std:.3g} {c.unit} ({c.noise_source}) "
+                    f"| {times} | {bands} | {white} |")
+    return "\n".join(rows)
+
+
+def mode_table_markdown(modes: list[dict]) -> str:
+    if not modes:
+        return "No modes in the excited band could be compared."
+    replay = "replay_frequency_hz" in modes[0]
+    head = "| mode | model f [Hz] | model ζ | data f [Hz] | data ζ | identified |"
+    sep = "|---|---|---|---|---|---|"
+    if replay:
+        head += " same fit on the replay: f [Hz], ζ |"
+        sep += "---|"
+    rows = [head, sep]
+    for r in modes:
+        line = (f"| {r['mode']} | {r['model_frequency_hz']:.4g} | {r['model_damping_ratio']:.3g} | "
+                f"{r['data_frequency_hz']:.4g} ± {r['data_frequency_std']:.2g} | {r['data_damping_ratio']:.3g} ± "
+                f"{r['data_damping_std']:.2g} | {'yes' if r['identified'] else 'no'} |")
+        if replay:
+            line += f" {r['replay_frequency_hz']:.4g}, {r['replay_damping_ratio']:.3g} |"
+        rows.append(line)
+    return "\n".join(rows)
+
+
+def replay_text(comparison) -> str:
+    method = comparison.replay_method
+    lines = [f"- discretization: {method.get('discretization', '-')}, input hold `{method.get('input_hold', '-')}` "
+             f"(as the measurement file says), {method.get('elements', '-')} beam elements, {method.get('states', '-')} states"]
+    if method.get("nonlinear"):
+        lines.append(f"- nonlinear forces: {method['nonlinear']} (at most {method.get('max_substeps')} sub-steps per sample)")
+    if comparison.convergence is not None:
+        lines.append(f"- convergence check: {comparison.convergence.describe()}. The check replays the same "
+                     "measurement on the doubled mesh (and, for nonlinear models, with twice the sub-steps and a "
+                     "quarter of the step-doubling tolerance) and reports the RMS difference of each output in units "
+                     "of its noise_std; a linear model has no time-step error (exact discretization).")
+    if comparison.skipped:
+        lines.append(f"- measured outputs without a model channel (not compared): {', '.join(comparison.skipped)}")
+    return "\n".join(lines)
+
+
+def _history_section(entries: list[dict] | None, archive: str | None) -> str:
+    from flexsim.files import history
+
+    if not entries:
+        return ""
+    return ("\n## History of this measurement\n\n"
+            f"Every model version compared with this measurement (archive `{archive}`):\n\n"
+            f"{history.markdown(entries)}\n\n![error against model version](history.png)\n")
+
+
+def compare_markdown(comparison, figures: dict[str, dict], entries=None, archive=None, title=None) -> str:
+    """The summary of a comparison (Markdown)."""
+    meas = Path(comparison.measurement_path).name if comparison.measurement_path else "measurement"
+    lines = [f"# {title or f'Model `{comparison.model_name}` against measurement `{meas}`'}", ""]
+    lines.append(f"**Verdict:** {comparison.verdict()}.")
+    lines.append("")
+    effects = ", ".join(f"`{e['name']}` ({', '.join(f'{k} = {v:.4g}' for k, v in e.get('parameters', {}).items())})"
+                        for e in comparison.effects) or "none"
+    lines += [f"- model: `{comparison.model_path or comparison.model_name}`; effects: {effects}",
+              f"- measurement: `{comparison.measurement_path}` ({comparison.time.size} samples, "
+              f"{comparison.time[0]:.4g}–{comparison.time[-1]:.4g} s)",
+              f"- mean RMS error over output channels: {comparison.error:.3g} of the signal RMS, "
+              f"{comparison.error_noise:.3g} x noise", ""]
+    lines += ["## Error per channel", "",
+              "RMS of the residual (measured − model) relative to the channel's RMS and to its sensor noise "
+              "(1 = the noise floor; a model that is right scores about 1). A time window fails when its residual "
+              "exceeds what white noise of that std explains (p = 0.999 over the record); a frequency band fails "
+              "when the residual's spectrum exceeds the noise floor likewise; whiteness is the Ljung-Box test of 20 lags.",
+              "", channel_table(comparison), ""]
+    for name, figs in figures.items():
+        lines.append(f"### `{name}`")
+        lines.append("")
+        lines.append(comparison.channels[name].describe() + ".")
+        lines.append("")
+        lines.append(f"![{name}: measured, model, residual]({figs['overlay']})")
+        lines.append(f"![{name}: residual spectrum]({figs['spectrum']})")
+        lines.append("")
+    lines += ["## Natural frequencies and damping ratios", "",
+              "Model: eigenvalues of the replayed model. Data: output-error fit of a modal model (each mode a "
+              "second-order system driven by the measured input; standard uncertainties from the fit). Modes whose "
+              "uncertainty is large (heavily damped, weakly excited) are marked not identified.", "",
+              mode_table_markdown(comparison.modes), ""]
+    if comparison.modes:
+        lines += ["![modes](modes.png)", ""]
+    lines += ["![frequency responses](frf.png)", ""]
+    lines += ["## How the replay was computed and checked", "", replay_text(comparison), ""]
+    lines.append(_history_section(entries, archive))
+    lines += ["", f"---\nWritten by flexsim {__version__}. All numbers: `comparison.json`."]
+    return "\n".join(lines)
+
+
+def write_compare_figures(comparison, measurement, directory: Path) -> dict[str, dict]:
+    directory.mkdir(parents=True, exist_ok=True)
+    fs = 1.0 / float(np.median(np.diff(comparison.time)))
+    figures = {}
+    for name, ch in comparison.channels.items():
+        figures[name] = {
+            "overlay": _save(overlay_figure(comparison.time, ch), directory / f"overlay_{name}.png"),
+            "spectrum": _save(spectrum_figure(ch, fs), directory / f"spectrum_{name}.png"),
+        }
+    _save(frf_figure(comparison, measurement), directory / "frf.png")
+    if comparison.modes:
+        _save(modes_figure(comparison.modes), directory / "modes.png")
+    return figures
+
+
+def write_compare_report(comparison, measurement, directory: str | os.PathLike, entries=None,
+                         archive: str | None = None) -> Path:
+    """Write a compare report directory; return the path of ``summary.md``."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    figures = write_compare_figures(comparison, measurement, directory)
+    if entries:
+        from flexsim.files import history
+
+        _save(history.figure(entries), directory / "history.png")
+    write_json(comparison.to_dict(), directory / "comparison.json")
+    path = directory / "summary.md"
+    path.write_text(compare_markdown(comparison, figures, entries, archive), encoding="utf-8")
+    return path
+
+
+def _params_text(fit) -> str:
+    parts = []
+    for p in fit.candidate.effect.parameters:
+        if p.name in fit.parameters:
+            unit = "" if p.unit in ("1", "") else f" {p.unit}"
+            parts.append(f"{p.name} = {fit.parameters[p.name]:.4g} ± {fit.uncertainty.get(p.name, float('nan')):.2g}{unit}")
+    for name, (value, unc) in fit.nuisance.items():
+        parts.append(f"{name} = {value:.3g} ± {unc:.2g} (refined option)")
+    return "; ".join(parts)
+
+
+def diagnose_markdown(diagnosis, entries=None, archive=None, applied_path: str | None = None) -> str:
+    """The summary of a diagnosis (Markdown)."""
+    from flexsim.judge.diagnose import criteria_text
+
+    nom = diagnosis.nominal
+    meas = Path(nom.measurement_path).name if nom.measurement_path else "measurement"
+    lines = [f"# Diagnosis of model `{diagnosis.model_name}` against measurement `{meas}`", "",
+             f"## Verdict: `{diagnosis.verdict}`", "", diagnosis.description + ".", "",
+             f"*Rule:* {criteria_text()}.", ""]
+    lines += ["## How the candidates were judged", "",
+              f"Each candidate effect was fitted (weighted least squares in log-parameters, within its bounds) on "
+              f"t ≤ {diagnosis.split_time:.3g} s and judged on t > {diagnosis.split_time:.3g} s, data the fit did not see "
+              f"(the split halves the nominal model's excess residual energy). The replay starts at the recorded initial "
+              f"state in both cases; {diagnosis.elements} beam elements. The best candidates were then fitted again on "
+              f"the whole record: their parameters, uncertainties (1 standard deviation, from the Jacobian, scaled by the "
+              f"residual variance and correlation time) and errors after are those of that fit. Wall time "
+              f"{diagnosis.seconds:.1f} s.", ""]
+    lines += ["| rank | effect | fitted parameters | held-out error [x noise] | excess removed | error before → after |",
+              "|---|---|---|---|---|---|"]
+    for k, fit in enumerate(diagnosis.ranking, start=1):
+        if fit.failure:
+            lines.append(f"| {k} | {fit.candidate.label} | could not be fitted: {fit.failure} | - | - | - |")
+            continue
+        mark = " **(verdict)**" if fit is diagnosis.winner else ""
+        lines.append(f"| {k} | `{fit.candidate.label}`{mark} | {_params_text(fit)}{'' if fit.refit else ' (fit segment only)'} | "
+                     f"{fit.score:.3g} | {100 * fit.removed:.0f} % | {diagnosis.error_before:.3g} → {fit.error_after:.3g} |")
+    nominal_score = float(np.sqrt(np.mean(np.square(list(diagnosis.heldout_nominal.values())))))
+    lines += ["", f"Nominal held-out error: {nominal_score:.3g} x noise "
+              f"({', '.join(f'{c} {v:.3g}' for c, v in diagnosis.heldout_nominal.items())}). Errors before/after: RMS "
+              "residual / RMS signal, mean over output channels, whole record.", "", "![ranking](ranking.png)", ""]
+    lines += ["## Evidence", ""]
+    for fit in diagnosis.ranking[:5]:
+        lines.append(f"- **{fit.candidate.label}**: {fit.evidence}.")
+    lines.append("")
+    if diagnosis.final is not None and diagnosis.winner is not None:
+        label = diagnosis.winner.candidate.label
+        lines += [f"## With `{label}` applied", "", f"{diagnosis.final.verdict()}.", "",
+                  channel_table(diagnosis.final), ""]
+        for name in diagnosis.final.channels:
+            lines.append(f"![{name} before and after](winner_{name}.png)")
+        lines += ["", f"Mode table with the effect (model eigenvalues beside the data):", "",
+                  mode_table_markdown(diagnosis.final.modes), "",
+                  f"Full comparison figures: `applied/` (overlays, spectra, modes). {replay_text(diagnosis.final)}", ""]
+        if applied_path:
+            lines += [f"The model with the effect was written to `{applied_path}`; "
+                      f"`flexsim compare {applied_path} {nom.measurement_path}` shows its error.", ""]
+    lines += ["## The nominal model's residual", "", nom.verdict() + ".", "", channel_table(nom), "",
+              "Figures: `nominal/` (overlays, spectra, frequency responses, modes).", "",
+              "Modes of the nominal model beside the data:", "", mode_table_markdown(nom.modes), ""]
+    if diagnosis.skipped:
+        lines += ["Not tried: " + "; ".join(diagnosis.skipped) + ".", ""]
+    lines.append(_history_section(entries, archive))
+    lines += ["", f"---\nWritten by flexsim {__version__}. All numbers: `diagnosis.json`."]
+    return "\n".join(lines)
+
+
+def write_diagnose_report(diagnosis, measurement, directory: str | os.PathLike, entries=None, archive=None,
+                          applied_path: str | None = None) -> Path:
+    """Write a diagnose report directory; return the path of ``summary.md``."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    _save(ranking_figure(diagnosis), directory / "ranking.png")
+    write_compare_figures(diagnosis.nominal, measurement, directory / "nominal")
+    if diagnosis.final is not None and diagnosis.winner is not None:
+        write_compare_figures(diagnosis.final, measurement, directory / "applied")
+        for name, ch in diagnosis.final.channels.items():
+            _save(winner_figure(diagnosis.nominal.channels[name], ch, diagnosis.final.time,
+                                diagnosis.winner.candidate.label, diagnosis.split_time), directory / f"winner_{name}.png")
+    if entries:
+        from flexsim.files import history
+
+        _save(history.figure(entries), directory / "history.png")
+    data = diagnosis.to_dict()
+    data["details"]["nominal_comparison"] = diagnosis.nominal.to_dict()
+    if diagnosis.final is not None:
+        data["details"]["applied_comparison"] = diagnosis.final.to_dict()
+    if applied_path:
+        data["details"]["applied_model_file"] = applied_path
+    write_json(data, directory / "diagnosis.json")
+    path = directory / "summary.md"
+    path.write_text(diagnose_markdown(diagnosis, entries, archive, applied_path), encoding="utf-8")
+    return path

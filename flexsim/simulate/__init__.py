@@ -1,0 +1,1 @@
+"""Simulation in time: input signals, integrators, the driver (Model + inputs -> Result), the replay of a measurement."""

@@ -1,0 +1,110 @@
+"""Run a model in time: inputs, initial state, integrator -> :class:`Result`."""
+
+from __future__ import annotations
+
+import time as _time
+from typing import Callable, Mapping
+
+import numpy as np
+
+from flexsim import __version__
+from flexsim.errors import IntegrationError
+from flexsim.simulate.integrators import get_integrator
+from flexsim.model.form import Model
+from flexsim.result import Result
+
+Signal = Callable[[np.ndarray], np.ndarray]
+
+
+def input_function(model: Model, signals: Mapping[str, Signal]) -> Callable[[np.ndarray], np.ndarray]:
+    """r(t) of shape (k, n_r) from one signal per model input (missing inputs are zero)."""
+    unknown = set(signals) - set(model.inputs)
+    if unknown:
+        raise IntegrationError(f"inputs {sorted(unknown)} are not inputs of the model; inputs are {list(model.inputs)}")
+    order = [signals.get(name) for name in model.inputs]
+
+    def r(t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        out = np.zeros((t.size, len(order)))
+        for j, sig in enumerate(order):
+            if sig is not None:
+                out[:, j] = np.broadcast_to(np.asarray(sig(t), dtype=float), t.shape)
+        return out
+
+    return r
+
+
+def simulate(
+    model: Model,
+    signals: Mapping[str, Signal],
+    t_end: float,
+    dt: float,
+    integrator: str = "newmark",
+    options: Mapping[str, object] | None = None,
+    q0: np.ndarray | None = None,
+    v0: np.ndarray | None = None,
+    z0: np.ndarray | None = None,
+    output_every: int = 1,
+    channels=None,
+    keep_states: bool = False,
+    progress=None,
+) -> Result:
+    """Integrate ``model`` from t = 0 to ``t_end`` with a constant step ``dt``.
+
+    Parameters
+    ----------
+    model
+        The assembled model.
+    signals
+        Input name -> signal r_i(t) (vectorized callable).
+    t_end, dt
+        End time and step [s]; dt must divide t_end.
+    integrator
+        Registry key (``newmark``, ``hht_alpha``) or class.
+    options
+        Integrator parameters (``beta``, ``gamma``; ``spectral_radius``).
+    q0, v0, z0
+        Initial state (rest when None).
+    output_every
+        Keep every k-th step.
+    channels
+        Channels to output (all when None).
+    keep_states
+        Also return the coordinates q, v (as ``Result.fields``).
+    progress
+        Callback(fraction, t).
+
+    Returns
+    -------
+    Result
+    """
+    cls = get_integrator(integrator)
+    r = input_function(model, signals)
+    wall0 = _time.perf_counter()
+    solver = cls(model, dt, r, q0=q0, v0=v0, z0=z0, **dict(options or {}))
+    traj = solver.run(t_end, output_every=output_every, channels=channels, keep_states=keep_states, progress=progress)
+    wall = _time.perf_counter() - wall0
+    fields = {}
+    if keep_states:
+        fields = {f"state.{k}": v for k, v in traj.states.items()}
+        for name, matrix in model.info.get("field_matrices", {}).items():
+            fields[name] = traj.states["q"] @ matrix.T
+    units = {name: model.channels[name].unit for name in traj.outputs}
+    roles = {name: ("input" if name in model.inputs else "output") for name in traj.outputs}
+    return Result(
+        time=traj.time,
+        channels=dict(traj.outputs),
+        units=units,
+        roles=roles,
+        params=dict(model.params),
+        success=traj.success,
+        message=traj.message,
+        metadata={
+            "flexsim_version": __version__,
+            "solver": {"backend": "custom", "integrator": cls.name, "dt": dt, "t_end": t_end, **dict(options or {}),
+                       "elements": model.info.get("elements"), "output_every": output_every},
+            "stats": traj.stats,
+            "wall_time": wall,
+        },
+        fields=fields,
+    )

@@ -1,0 +1,761 @@
+"""Input signals of scenario files: named, vectorized functions of time.
+
+Each signal is a frozen dataclass with a registry key ``name``, a
+``parameters`` table ``(key, unit, default, doc)`` from which its docstring's
+Parameters section is generated, ``__call__(t)`` and ``derivative(t)``. Both
+take a time [s], scalar (returning a float) or an array (returning an array of
+the same shape). ``u`` stands for the unit of the input the signal drives: N m
+for a hub or joint torque, N for a contact-force reference.
+
+A scenario file gives a signal as a TOML table with a ``type`` key, built by
+:func:`signal_from_spec`::
+
+    hub_torque = {type = "raised_cosine_step", amplitude = 0.9, duration = 0.5}
+    lambda_d = {type = "exponentials", constant = 1.0, terms = [[-6.0, 5.0], [5.0, 6.0]]}
+
+Examples
+--------
+>>> step = signal_from_spec({"type": "smoothstep", "amplitude": 0.9, "duration": 0.45}, "inputs.hub_torque")
+>>> step(0.45), step.derivative(0.45)
+(0.9, 0.0)
+"""
+
+from __future__ import annotations
+
+import difflib
+import inspect
+import math
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, NamedTuple
+
+import numpy as np
+
+from flexsim.errors import ScenarioError
+
+__all__ = [
+    "SIGNALS",
+    "Chirp",
+    "Constant",
+    "Exponentials",
+    "Multisine",
+    "Param",
+    "RaisedCosineStep",
+    "Ramp",
+    "Signal",
+    "Smoothstep",
+    "Sum",
+    "Table",
+    "register",
+    "signal_from_spec",
+    "table_from_measurement",
+]
+
+#: Default of a parameter that a spec must give.
+REQUIRED = object()
+
+#: Converts a spec value at ``place`` (``"<where>: <key>"``) to the field's value;
+#: the third argument is the directory relative file names are taken from.
+Converter = Callable[[Any, str, "Path | None"], Any]
+
+
+# --------------------------------------------------------------------------- spec values
+
+
+def _did_you_mean(word: str, names: Sequence[str]) -> str:
+    """Return ``"; did you mean 'x'?"`` for the nearest name (difflib), or ``""``."""
+    near = difflib.get_close_matches(word, list(names), n=1)
+    return f"; did you mean {near[0]!r}?" if near else ""
+
+
+def _choices(names: Sequence[str]) -> str:
+    return ", ".join(repr(n) for n in names)
+
+
+def number(value: Any, place: str, directory: Path | None = None) -> float:
+    """Spec value -> float; NaN and booleans rejected, ``inf`` kept (TOML has it)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ScenarioError(f"{place}: must be a number, got {value!r}")
+    if math.isnan(value):
+        raise ScenarioError(f"{place}: must be a number, got nan")
+    return float(value)
+
+
+def numbers(value: Any, place: str, directory: Path | None = None) -> tuple[float, ...]:
+    """Spec value -> tuple of floats (a TOML array of numbers)."""
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise ScenarioError(f"{place}: must be an array of numbers, got {value!r}")
+    return tuple(number(v, f"{place}[{i}]") for i, v in enumerate(value))
+
+
+def pairs(value: Any, place: str, directory: Path | None = None) -> tuple[tuple[float, float], ...]:
+    """Spec value -> tuple of (a, b) float pairs (a TOML array of 2-element arrays)."""
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Sequence):
+        raise ScenarioError(f"{place}: must be an array of [amplitude, rate] pairs, got {value!r}")
+    result = []
+    for i, pair in enumerate(value):
+        items = numbers(pair, f"{place}[{i}]")
+        if len(items) != 2:
+            raise ScenarioError(f"{place}[{i}]: must be a pair [amplitude, rate], got {len(items)} numbers")
+        result.append(items)
+    return tuple(result)
+
+
+def text(value: Any, place: str, directory: Path | None = None) -> str:
+    """Spec value -> str."""
+    if not isinstance(value, str):
+        raise ScenarioError(f"{place}: must be a string, got {value!r}")
+    return value
+
+
+def signal_list(value: Any, place: str, directory: Path | None = None) -> tuple[Signal, ...]:
+    """Spec value -> tuple of signals (a TOML array of signal tables)."""
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Sequence):
+        raise ScenarioError(f"{place}: must be an array of signal tables, got {value!r}")
+    return tuple(signal_from_spec(item, f"{place}[{i}]", directory) for i, item in enumerate(value))
+
+
+_TYPE_NAMES: dict[Converter, str] = {
+    number: "float",
+    numbers: "array of float",
+    pairs: "array of [float, float]",
+    text: "str",
+    signal_list: "array of signal tables",
+}
+
+
+def _check(condition: bool, key: str, message: str) -> None:
+    """Raise ``ScenarioError("<key>: <message>")`` unless `condition` holds."""
+    if not condition:
+        raise ScenarioError(f"{key}: {message}")
+
+
+def _positive(key: str, value: float, unit: str) -> None:
+    _check(math.isfinite(value) and value > 0.0, key, f"must be finite and > 0 [{unit}], got {value!r}")
+
+
+def _nonnegative(key: str, value: float, unit: str) -> None:
+    _check(math.isfinite(value) and value >= 0.0, key, f"must be finite and >= 0 [{unit}], got {value!r}")
+
+
+def _finite(key: str, value: float, unit: str) -> None:
+    _check(math.isfinite(value), key, f"must be finite [{unit}], got {value!r}")
+
+
+# --------------------------------------------------------------------------- base class and registry
+
+
+class Param(NamedTuple):
+    """One row of a signal's ``parameters`` table."""
+
+    key: str
+    unit: str
+    default: Any
+    doc: str
+    convert: Converter = number
+
+
+class Signal:
+    """Base of the input signals: a function of time with an optional analytic derivative."""
+
+    #: Registry key, the ``type`` of a spec.
+    name: ClassVar[str]
+    #: Spec keys: ``(key, unit, default, doc, converter)``; default ``REQUIRED`` if none.
+    parameters: ClassVar[tuple[Param, ...]]
+
+    def __call__(self, t: float | np.ndarray) -> float | np.ndarray:
+        """Value at time(s) `t` [s], in [u]; a float for scalar `t`, else an array of its shape."""
+        return _scalar_or_array(self._value, t)
+
+    def derivative(self, t: float | np.ndarray) -> float | np.ndarray:
+        """Time derivative at `t` [s], in [u/s]; one-sided (right) at kinks."""
+        return _scalar_or_array(self._derivative, t)
+
+    def _value(self, t: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _derivative(self, t: np.ndarray) -> np.ndarray:
+        raise NotImplementedError(f"signal {self.name!r} has no analytic derivative")
+
+    @classmethod
+    def from_spec(cls, spec: Mapping[str, Any], where: str, directory: Path | None = None) -> Signal:
+        """Build the signal from a spec table (``type`` already checked), see :func:`signal_from_spec`."""
+        values = _spec_values(cls, spec, where, directory)
+        try:
+            return cls._build(values, directory)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{where}: {exc}") from None
+
+    @classmethod
+    def _build(cls, values: dict[str, Any], directory: Path | None) -> Signal:
+        return cls(**values)
+
+
+def _scalar_or_array(function: Callable[[np.ndarray], np.ndarray], t: float | np.ndarray) -> float | np.ndarray:
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(function(t), dtype=float)
+    if y.shape != t.shape:  # constants evaluate to a scalar
+        y = np.broadcast_to(y, t.shape).copy()
+    return float(y) if t.ndim == 0 else y
+
+
+def _spec_values(cls: type[Signal], spec: Mapping[str, Any], where: str, directory: Path | None) -> dict[str, Any]:
+    """Check the keys of `spec` against ``cls.parameters`` and convert the values."""
+    table = {p.key: p for p in cls.parameters}
+    allowed = ["type", *table]
+    for key in spec:
+        if key not in table and key != "type":
+            raise ScenarioError(
+                f"{where}: {key}: unknown key for type {cls.name!r}; allowed keys: {_choices(allowed)}"
+                f"{_did_you_mean(str(key), allowed)}"
+            )
+    missing = [p.key for p in cls.parameters if p.default is REQUIRED and p.key not in spec]
+    if missing:
+        raise ScenarioError(f"{where}: type {cls.name!r}: missing required key(s) {_choices(missing)}")
+    return {
+        key: p.convert(spec[key], f"{where}: {key}", directory) if key in spec else p.default
+        for key, p in table.items()
+    }
+
+
+#: Signal classes by registry key.
+SIGNALS: dict[str, type[Signal]] = {}
+
+
+def register(cls: type[Signal]) -> type[Signal]:
+    """Class decorator: store `cls` in :data:`SIGNALS` under ``cls.name`` and document its parameters.
+
+    Raises
+    ------
+    ValueError
+        If another signal already has the name.
+    """
+    if cls.name in SIGNALS:
+        raise ValueError(f"signal name {cls.name!r} already registered by {SIGNALS[cls.name].__name__}")
+    SIGNALS[cls.name] = cls
+    cls.__doc__ = _with_parameter_docs(inspect.cleandoc(cls.__doc__ or cls.__name__), cls.parameters)
+    return cls
+
+
+def _with_parameter_docs(doc: str, parameters: tuple[Param, ...]) -> str:
+    """Insert a numpydoc Parameters section made from `parameters` before Notes (or at the end)."""
+    rows = ["Parameters", "----------"]
+    for p in parameters:
+        default = {id(REQUIRED): "required", id(None): "optional"}.get(id(p.default), f"default {p.default!r}")
+        unit = f" [{p.unit}]" if p.unit else ""
+        rows += [f"{p.key} : {_TYPE_NAMES[p.convert]}{unit}, {default}", f"    {p.doc}"]
+    section = "\n".join(rows)
+    head, sep, notes = doc.partition("\nNotes\n-----")
+    return f"{head.rstrip()}\n\n{section}\n" + (f"\nNotes\n-----{notes}" if sep else "")
+
+
+def signal_from_spec(spec: Mapping[str, Any], where: str, directory: str | os.PathLike | None = None) -> Signal:
+    """Build a signal from its scenario-file table.
+
+    Parameters
+    ----------
+    spec
+        Table with ``type`` (a key of :data:`SIGNALS`) and that type's keys,
+        e.g. ``{"type": "raised_cosine_step", "amplitude": 0.9, "duration": 0.5}``.
+    where
+        Location for messages, e.g. ``"scenarios/x.toml: inputs.hub_torque"``.
+    directory
+        Directory that a relative ``file`` of a ``table`` spec is taken from
+        (None: the current directory).
+
+    Returns
+    -------
+    Signal
+
+    Raises
+    ------
+    ScenarioError
+        If the type or a key is unknown (the message lists the allowed ones and
+        the nearest), a required key is missing, or a value is invalid.
+    """
+    if not isinstance(spec, Mapping):
+        raise ScenarioError(f"{where}: must be a table with a 'type' key, got {spec!r}")
+    if "type" not in spec:
+        raise ScenarioError(f"{where}: type: missing; give type = one of {_choices(list(SIGNALS))}")
+    kind = spec["type"]
+    if kind not in SIGNALS:
+        raise ScenarioError(
+            f"{where}: type: unknown signal type {kind!r}; known: {_choices(list(SIGNALS))}"
+            f"{_did_you_mean(str(kind), list(SIGNALS))}"
+        )
+    return SIGNALS[kind].from_spec(spec, where, None if directory is None else Path(directory))
+
+
+# --------------------------------------------------------------------------- elementary signals
+
+
+def _unit_interval(t: np.ndarray, start: float, duration: float) -> np.ndarray:
+    """Normalized time s = (t - start) / duration clipped to [0, 1]."""
+    return np.clip((t - start) / duration, 0.0, 1.0)
+
+
+def _inside(t: np.ndarray, start: float, duration: float) -> np.ndarray:
+    """True on [start, start + duration), where the derivatives below are taken (right-sided)."""
+    return (t >= start) & (t < start + duration)
+
+
+@register
+@dataclass(frozen=True)
+class Constant(Signal):
+    """Constant value."""
+
+    name: ClassVar[str] = "constant"
+    parameters: ClassVar[tuple[Param, ...]] = (Param("value", "u", REQUIRED, "Value at all times."),)
+
+    value: float
+
+    def __post_init__(self) -> None:
+        _finite("value", self.value, "u")
+
+    def _value(self, t: np.ndarray) -> np.ndarray:
+        return np.full_like(t, self.value)
+
+    def _derivative(self, t: np.ndarray) -> np.ndarray:
+        return np.zeros_like(t)
+
+
+@register
+@dataclass(frozen=True)
+class Ramp(Signal):
+    """Linear ramp from 0 at `start`, with slope `slope` during `duration`, then held.
+
+    A spec gives `slope` or `final` (= slope · duration, needs a finite duration).
+
+    Notes
+    -----
+    u(t) = slope · clip(t − start, 0, duration).
+    """
+
+    name: ClassVar[str] = "ramp"
+    parameters: ClassVar[tuple[Param, ...]] = (
+        Param("slope", "u/s", None, "Rate of change during the ramp; give this or `final`."),
+        Param("final", "u", None, "Value held after the ramp; give this or `slope`."),
+        Param("start", "s", 0.0, "Time the ramp begins; 0 before."),
+        Param("duration", "s", math.inf, "Length of the ramp; inf ramps for ever."),
+    )
+
+    slope: float
+    start: float = 0.0
+    duration: float = math.inf
+
+    def __post_init__(self) -> None:
+        _finite("slope", self.slope, "u/s")
+        _finite("start", self.start, "s")
+        _check(self.duration > 0.0, "duration", f"must be > 0 [s] (inf for no hold), got {self.duration!r}")
+
+    @classmethod
+    def _build(cls, values: dict[str, Any], directory: Path | None) -> Ramp:
+        slope, final = values.pop("slope"), values.pop("final")
+        if (slope is None) == (final is None):
+            raise ScenarioError("slope, final: give exactly one of them")
+        if final is not None:
+            _finite("final", final, "u")
+            _positive("duration", values["duration"], "s")
+            slope = final / values["duration"]
+        return cls(slope=slope, **values)
+
+    def _value(self, t: np.ndarray) -> np.ndarray:
+        return self.slope * np.clip(t - self.start, 0.0, self.duration)
+
+    def _derivative(self, t: np.ndarray) -> np.ndarray:
+        return np.where(_inside(t, self.start, self.duration), self.slope, 0.0)
+
+
+class _Transition(Signal):
+    """0 before `start`, `amplitude` after `start + duration`, a smooth shape between."""
+
+    amplitude: float
+    duration: float
+    start: float
+
+    parameters: ClassVar[tuple[Param, ...]] = (
+        Param("amplitude", "u", REQUIRED, "Value reached at start + duration and held."),
+        Param("duration", "s", REQUIRED, "Length of the transition, > 0."),
+        Param("start", "s", 0.0, "Time the transition begins; 0 before."),
+    )
+
+    def __post_init__(self) -> None:
+        _finite("amplitude", self.amplitude, "u")
+        _positive("duration", self.duration, "s")
+        _finite("start", self.start, "s")
+
+    def _value(self, t: np.ndarray) -> np.ndarray:
+        return self.amplitude * self._shape(_unit_interval(t, self.start, self.duration))
+
+    def _derivative(self, t: np.ndarray) -> np.ndarray:
+        s = _unit_interval(t, self.start, self.duration)
+        slope = self.amplitude / self.duration * self._shape_slope(s)
+        return np.where(_inside(t, self.start, self.duration), slope, 0.0)
+
+    @staticmethod
+    def _shape(s: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    @staticmethod
+    def _shape_slope(s: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+@register
+@dataclass(frozen=True)
+class RaisedCosineStep(_Transition):
+    """Step 0 → `amplitude` along a raised cosine (C1: zero slope at both ends).
+
+    Notes
+    -----
+    u = amplitude · (1 − cos(π s)) / 2, s = clip((t − start) / duration, 0, 1).
+    """
+
+    name: ClassVar[str] = "raised_cosine_step"
+
+    amplitude: float
+    duration: float
+    start: float = 0.0
+
+    @staticmethod
+    def _shape(s: np.ndarray) -> np.ndarray:
+        return 0.5 * (1.0 - np.cos(np.pi * s))
+
+    @staticmethod
+    def _shape_slope(s: np.ndarray) -> np.ndarray:
+        return 0.5 * np.pi * np.sin(np.pi * s)
+
+
+@register
+@dataclass(frozen=True)
+class Smoothstep(_Transition):
+    """Step 0 → `amplitude` along the quintic smoothstep (C2: zero slope and curvature at both ends).
+
+    The hub-torque ramp of ``shared/data/example_damped``.
+
+    Notes
+    -----
+    u = amplitude · (10 s³ − 15 s⁴ + 6 s⁵), s = clip((t − start) / duration, 0, 1);
+    the quintic with u(0) = u'(0) = u''(0) = 0 and u(1) = 1, u'(1) = u''(1) = 0
+    (Perlin 2002, "Improving noise", smootherstep).
+    """
+
+    name: ClassVar[str] = "smoothstep"
+
+    amplitude: float
+    duration: float
+    start: float = 0.0
+
+    @staticmethod
+    def _shape(s: np.ndarray) -> np.ndarray:
+        # Evaluated through the symmetry p(s) = 1 - p(1 - s) above s = 1/2 (1 - s is exact there),
+        # so the value never overshoots the amplitude by round-off and is exactly 1 at s = 1.
+        def p(x: np.ndarray) -> np.ndarray:
+            return x**3 * (10.0 + x * (-15.0 + 6.0 * x))
+        return np.where(s <= 0.5, p(s), 1.0 - p(1.0 - s))
+
+    @staticmethod
+    def _shape_slope(s: np.ndarray) -> np.ndarray:
+        return 30.0 * s**2 * (1.0 - s) ** 2
+
+
+@register
+@dataclass(frozen=True)
+class Exponentials(Signal):
+    """Constant plus decaying exponentials.
+
+    Liu (2016) eq. 58, the desired contact force λ_d(t) = 1 − 6 e^{−5t} + 5 e^{−6t} [N],
+    is ``constant = 1.0, terms = [[-6.0, 5.0], [5.0, 6.0]]``.
+
+    Notes
+    -----
+    u(t) = constant + Σ_i a_i exp(−r_i t) for the pairs (a_i, r_i) of `terms`.
+    """
+
+    name: ClassVar[str] = "exponentials"
+    parameters: ClassVar[tuple[Param, ...]] = (
+        Param("constant", "u", 0.0, "Value approached as t → ∞."),
+        Param("terms", "u, 1/s", (), "Pairs [amplitude a_i, decay rate r_i >= 0].", pairs),
+    )
+
+    constant: float = 0.0
+    terms: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "terms", tuple((float(a), float(r)) for a, r in self.terms))
+        _finite("constant", self.constant, "u")
+        for i, (a, r) in enumerate(self.terms):
+            _finite(f"terms[{i}] amplitude", a, "u")
+            _nonnegative(f"terms[{i}] rate", r, "1/s")
+
+    def _value(self, t: np.ndarray) -> np.ndarray:
+        return self.constant + sum((a * np.exp(-r * t) for a, r in self.terms), np.zeros_like(t))
+
+    def _derivative(self, t: np.ndarray) -> np.ndarray:
+        return sum((-a * r * np.exp(-r * t) for a, r in self.terms), np.zeros_like(t))
+
+
+@register
+@dataclass(frozen=True)
+class Chirp(Signal):
+    """Linear chirp (swept sine) from `f0` to `f1` during [start, start + duration], 0 outside.
+
+    Raised-cosine tapers fade it in over `taper_in` and out over `taper_out`,
+    as the chirp of ``shared/data/example_damped`` (2 → 200 Hz, tapers 0.15 s, 0.02 s).
+
+    Notes
+    -----
+    With τ = t − start and D = duration, u = amplitude · w(τ) · sin φ(τ),
+    φ(τ) = 2π (f0 τ + (f1 − f0) τ² / (2 D)), so the instantaneous frequency
+    φ'/2π goes linearly from f0 to f1. The window w is (1 − cos(π τ/taper_in))/2
+    over the first `taper_in`, (1 − cos(π (D − τ)/taper_out))/2 over the last
+    `taper_out`, 1 between.
+    """
+
+    name: ClassVar[str] = "chirp"
+    parameters: ClassVar[tuple[Param, ...]] = (
+        Param("amplitude", "u", REQUIRED, "Amplitude of the sine."),
+        Param("f0", "Hz", REQUIRED, "Frequency at the start, >= 0."),
+        Param("f1", "Hz", REQUIRED, "Frequency at the end, > 0."),
+        Param("duration", "s", REQUIRED, "Length of the sweep, > 0."),
+        Param("start", "s", 0.0, "Time the sweep begins."),
+        Param("taper_in", "s", 0.0, "Length of the raised-cosine fade-in."),
+        Param("taper_out", "s", 0.0, "Length of the raised-cosine fade-out."),
+    )
+
+    amplitude: float
+    f0: float
+    f1: float
+    duration: float
+    start: float = 0.0
+    taper_in: float = 0.0
+    taper_out: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite("amplitude", self.amplitude, "u")
+        _nonnegative("f0", self.f0, "Hz")
+        _positive("f1", self.f1, "Hz")
+        _positive("duration", self.duration, "s")
+        _finite("start", self.start, "s")
+        _nonnegative("taper_in", self.taper_in, "s")
+        _nonnegative("taper_out", self.taper_out, "s")
+        _check(
+            self.taper_in + self.taper_out <= self.duration, "taper_in, taper_out",
+            f"add up to {self.taper_in + self.taper_out!r} s, more than duration {self.duration!r} s",
+        )
+
+    def _phase(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Phase φ [rad] and its rate φ' [rad/s] at time τ [s] into the sweep."""
+        sweep = (self.f1 - self.f0) / self.duration  # [Hz/s]
+        phase = 2.0 * np.pi * (self.f0 * tau + 0.5 * sweep * tau**2)
+        return phase, 2.0 * np.pi * (self.f0 + sweep * tau)
+
+    def _window(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Taper w and its derivative w' [1/s] at time τ [s] into the sweep."""
+        w, dw = np.ones_like(tau), np.zeros_like(tau)
+        for length, x, sign in ((self.taper_in, tau, 1.0), (self.taper_out, self.duration - tau, -1.0)):
+            if length > 0.0:
+                edge = x < length
+                s = np.clip(x / length, 0.0, 1.0)
+                w = np.where(edge, 0.5 * (1.0 - np.cos(np.pi * s)), w)
+                dw = np.where(edge, sign * 0.5 * np.pi / length * np.sin(np.pi * s), dw)
+        return w, dw
+
+    def _value(self, t: np.ndarray) -> np.ndarray:
+        tau = t - self.start
+        phase, _ = self._phase(tau)
+        w, _ = self._window(tau)
+        inside = (tau >= 0.0) & (tau <= self.duration)
+        return np.where(inside, self.amplitude * w * np.sin(phase), 0.0)
+
+    def _derivative(self, t: np.ndarray) -> np.ndarray:
+        tau = t - self.start
+        phase, rate = self._phase(tau)
+        w, dw = self._window(tau)
+        slope = self.amplitude * (dw * np.sin(phase) + w * rate * np.cos(phase))
+        return np.where(_inside(t, self.start, self.duration), slope, 0.0)
+
+
+@register
+@dataclass(frozen=True)
+class Multisine(Signal):
+    """Sum of sines.
+
+    Notes
+    -----
+    u(t) = Σ_k a_k sin(2π f_k t + φ_k).
+    """
+
+    name: ClassVar[str] = "multisine"
+    parameters: ClassVar[tuple[Param, ...]] = (
+        Param("frequencies", "Hz", REQUIRED, "Frequencies f_k, each >= 0.", numbers),
+        Param("amplitudes", "u", REQUIRED, "Amplitudes a_k, one per frequency.", numbers),
+        Param("phases", "rad", None, "Phases φ_k, one per frequency; zeros if not given.", numbers),
+    )
+
+    frequencies: tuple[float, ...]
+    amplitudes: tuple[float, ...]
+    phases: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        n = len(self.frequencies)
+        phases = (0.0,) * n if self.phases is None else self.phases
+        for key, values in (("amplitudes", self.amplitudes), ("phases", phases)):
+            _check(len(values) == n, key, f"has {len(values)} entries; expected {n}, one per frequency")
+        _check(n > 0, "frequencies", "is empty; give at least one frequency")
+        for key, values, unit in (("frequencies", self.frequencies, "Hz"), ("amplitudes", self.amplitudes, "u"),
+                                  ("phases", phases, "rad")):
+            object.__setattr__(self, key, tuple(float(v) for v in values))
+            for i, v in enumerate(getattr(self, key)):
+                (_nonnegative if key == "frequencies" else _finite)(f"{key}[{i}]", v, unit)
+
+    def _terms(self) -> zip:
+        return zip(2.0 * np.pi * np.asarray(self.frequencies), self.amplitudes, self.phases)
+
+    def _value(self, t: np.ndarray) -> np.ndarray:
+        return sum((a * np.sin(w * t + p) for w, a, p in self._terms()), np.zeros_like(t))
+
+    def _derivative(self, t: np.ndarray) -> np.ndarray:
+        return sum((a * w * np.cos(w * t + p) for w, a, p in self._terms()), np.zeros_like(t))
+
+
+@register
+@dataclass(frozen=True)
+class Sum(Signal):
+    """Sum of signals, e.g. a smoothstep ramp plus a chirp."""
+
+    name: ClassVar[str] = "sum"
+    parameters: ClassVar[tuple[Param, ...]] = (
+        Param("signals", "", REQUIRED, "Signal tables to add, each with its own type.", signal_list),
+    )
+
+    signals: tuple[Signal, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "signals", tuple(self.signals))
+        _check(len(self.signals) > 0, "signals", "is empty; give at least one signal")
+        for i, signal in enumerate(self.signals):
+            _check(isinstance(signal, Signal), f"signals[{i}]", f"is {signal!r}, not a Signal")
+
+    def _value(self, t: np.ndarray) -> np.ndarray:
+        return sum((s._value(t) for s in self.signals), np.zeros_like(t))
+
+    def _derivative(self, t: np.ndarray) -> np.ndarray:
+        return sum((s._derivative(t) for s in self.signals), np.zeros_like(t))
+
+
+# --------------------------------------------------------------------------- tabulated signals
+
+
+HOLDS = ("linear", "zero_order")
+
+
+@register
+@dataclass(frozen=True, eq=False)
+class Table(Signal):
+    """Tabulated signal between samples, e.g. a measured input replayed.
+
+    A spec gives ``time`` and ``value``, or ``file`` (a measurement file of
+    ``shared/formats/measurement.md``) and ``channel``; then `hold` defaults to
+    the file's ``input_hold``.
+
+    Notes
+    -----
+    ``hold = "linear"``: the straight line between samples (first-order hold);
+    ``"zero_order"``: the value of the latest sample at or before t. Before the
+    first sample and after the last the end values are held. The derivative is
+    the slope of the segment (right-sided at samples); for the zero-order hold
+    it is 0, which leaves out the impulses at the steps.
+    """
+
+    name: ClassVar[str] = "table"
+    parameters: ClassVar[tuple[Param, ...]] = (
+        Param("time", "s", None, "Sample times, strictly increasing.", numbers),
+        Param("value", "u", None, "Values at the sample times, one per time.", numbers),
+        Param("hold", "", None, "'linear' or 'zero_order'; default 'linear' (or the file's input_hold).", text),
+        Param("file", "", None, "Measurement file to take time and value from (a relative path is "
+              "taken from `directory` of signal_from_spec).", text),
+        Param("channel", "", None, "Channel of `file` to replay, e.g. 'hub_torque'.", text),
+    )
+
+    time: np.ndarray
+    value: np.ndarray
+    hold: str = "linear"
+
+    def __post_init__(self) -> None:
+        time, value = np.array(self.time, dtype=float), np.array(self.value, dtype=float)
+        _check(time.ndim == 1 and time.size > 0, "time", f"must be a non-empty 1-D array, got shape {time.shape}")
+        _check(value.shape == time.shape, "value", f"has {value.size} entries; expected {time.size}, one per time")
+        _check(bool(np.all(np.isfinite(time))), "time", "must be finite")
+        _check(bool(np.all(np.isfinite(value))), "value", "must be finite")
+        steps = np.flatnonzero(np.diff(time) <= 0.0)
+        first = steps[0] + 1 if steps.size else 0
+        _check(steps.size == 0, "time", f"must increase strictly; it does not at index {first}")
+        _check(self.hold in HOLDS, "hold", f"{self.hold!r} is not allowed; expected one of {_choices(HOLDS)}")
+        for key, array in (("time", time), ("value", value)):
+            array.setflags(write=False)
+            object.__setattr__(self, key, array)
+
+    @classmethod
+    def _build(cls, values: dict[str, Any], directory: Path | None) -> Table:
+        path, channel, hold = values.pop("file"), values.pop("channel"), values.pop("hold")
+        if path is None and channel is None:
+            missing = [key for key in ("time", "value") if values[key] is None]
+            if missing:
+                raise ScenarioError(f"{', '.join(missing)}: missing; give time and value, or file and channel")
+            return cls(values["time"], values["value"], hold or "linear")
+        if values["time"] is not None or values["value"] is not None or path is None or channel is None:
+            raise ScenarioError("time, value, file, channel: give time and value, or file and channel")
+        if directory is not None and not Path(path).is_absolute():
+            path = directory / path
+        return table_from_measurement(path, channel, hold)
+
+    def _segment(self, t: np.ndarray) -> np.ndarray:
+        """Index of the latest sample at or before `t` (-1 before the first)."""
+        return np.searchsorted(self.time, t, side="right") - 1
+
+    def _value(self, t: np.ndarray) -> np.ndarray:
+        if self.hold == "linear":
+            return np.interp(t, self.time, self.value)
+        return self.value[np.clip(self._segment(t), 0, self.time.size - 1)]
+
+    def _derivative(self, t: np.ndarray) -> np.ndarray:
+        if self.hold == "zero_order" or self.time.size < 2:
+            return np.zeros_like(t)
+        slopes = np.diff(self.value) / np.diff(self.time)
+        i = self._segment(t)
+        inside = (i >= 0) & (i < slopes.size)
+        return np.where(inside, slopes[np.clip(i, 0, slopes.size - 1)], 0.0)
+
+
+def table_from_measurement(path: str | os.PathLike, channel: str, hold: str | None = None) -> Table:
+    """Table signal replaying one channel of a measurement file.
+
+    Parameters
+    ----------
+    path
+        Measurement file (HDF5 or CSV), read with :func:`flexsim.files.measurement.read`.
+    channel
+        Channel name, e.g. ``"hub_torque"``.
+    hold
+        ``"linear"`` or ``"zero_order"``; None takes the file's ``input_hold``,
+        the hold the experiment was commanded with.
+
+    Raises
+    ------
+    MeasurementFormatError
+        If the file is not a valid measurement.
+    ScenarioError
+        If the file has no channel `channel`.
+    """
+    from flexsim.files.measurement import read  # here, so that importing signals never touches h5py
+
+    measurement = read(path)
+    if channel not in measurement.channels:
+        names = list(measurement.channels)
+        raise ScenarioError(
+            f"{path}: channel {channel!r}: not in the file; it has {_choices(names)}{_did_you_mean(channel, names)}"
+        )
+    return Table(measurement.time, measurement.values(channel), hold or measurement.input_hold)

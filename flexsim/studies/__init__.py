@@ -1,0 +1,1 @@
+"""Studies made of many runs: refinement against exact solutions, parameter sweeps."""
