@@ -2,7 +2,7 @@
 
 import numpy as np
 from flexsim.controllers import Controller, LinearRealization, register_controller
-from flexsim.params import Parameter
+from flexsim.registry import Parameter
 
 
 @register_controller

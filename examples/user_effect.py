@@ -21,8 +21,8 @@ flexsim without touching flexsim itself. Use it by name:
       load_user_effects("examples/user_effect.py")
 
 The contract (docs/effects.md): a subclass of ``Effect`` with a registry
-``name``, a ``parameters`` table of ``EffectParameter(name, unit, default,
-bounds, doc)`` (what diagnose fits, in log-parameters within the bounds),
+``name``, a ``parameters`` table of ``Parameter(name, unit, doc, default,
+bounds=(lo, hi))`` (what diagnose fits, in log-parameters within the bounds),
 ``apply(model, values, context) -> Model`` returning a new model (models are
 frozen dataclasses: change them with ``dataclasses.replace``), and the
 ``register_effect`` decorator.
@@ -32,7 +32,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from flexsim.model.effects import Effect, EffectParameter, register_effect
+from flexsim.model.effects import Effect, register_effect
+from flexsim.registry import Parameter
 from flexsim.model.effects.base import dense
 
 
@@ -49,7 +50,7 @@ class HubTorsionalSpring(Effect):
     name = "hub_torsional_spring"
     title = "torsional spring between the hub and the ground"
     parameters = (
-        EffectParameter("stiffness", "N m/rad", 0.1, (1e-4, 1e3), "torsional stiffness k_h: torque −k_h θ on the hub"),
+        Parameter("stiffness", "N m/rad", "torsional stiffness k_h: torque −k_h θ on the hub", 0.1, bounds=(1e-4, 1e3)),
     )
     stage = 1  # mechanics: applied after recalibrations, before actuators and sensors
     signature = "static hub angle per torque too small in the model, low frequencies raised"

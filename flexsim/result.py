@@ -6,26 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: Units of the channels flexsim knows (names of shared/formats/measurement.md).
-CHANNEL_UNITS: dict[str, str] = {
-    "hub_torque": "N m",
-    "hub_angle": "rad",
-    "hub_rate": "rad/s",
-    "contact_force": "N",
-    "root_moment": "N m",
-    "contact_force_reference": "N",
-    "virtual_contact_force": "N",
-    "control_input": "N m",
-    "tip_deflection": "m",
-    "joint_torque_1": "N m",
-    "joint_torque_2": "N m",
-    "joint_angle_1": "rad",
-    "joint_angle_2": "rad",
-    "tip_x": "m",
-    "tip_y": "m",
-    "root_moment_1": "N m",
-    "root_moment_2": "N m",
-}
+from flexsim.model.arms import CHANNEL_UNITS, INPUT_CHANNELS
 
 
 @dataclass
@@ -74,4 +55,4 @@ class Result:
                 )
             self.channels[name] = values
             self.units.setdefault(name, CHANNEL_UNITS.get(name, ""))
-            self.roles.setdefault(name, "input" if name in ("hub_torque", "joint_torque_1", "joint_torque_2") else "output")
+            self.roles.setdefault(name, "input" if name in INPUT_CHANNELS else "output")

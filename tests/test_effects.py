@@ -9,7 +9,7 @@ import pytest
 
 from flexsim.files import modelfile
 from flexsim.model.arms import ARMS
-from flexsim.model.effects import BUILTIN, EFFECTS, Effect, EffectParameter, apply_effects, effects_markdown, get_effect, load_user_effects, register_effect
+from flexsim.model.effects import BUILTIN, EFFECTS, Effect, Parameter, apply_effects, effects_markdown, get_effect, load_user_effects, register_effect
 from flexsim.errors import ModelFileError, PluginError
 from flexsim.model.form import Model
 from flexsim.linear.modal import natural_frequencies
@@ -80,7 +80,7 @@ def test_register_rejects_duplicates(registry):
     class Twice(Effect):
         name = "kelvin_voigt_damping"
         title = "duplicate"
-        parameters = (EffectParameter("c", "s", 1e-3, (1e-6, 1.0), "doc"),)
+        parameters = (Parameter("c", "s", "doc", 1e-3, bounds=(1e-6, 1.0)),)
 
     with pytest.raises(PluginError, match=r"effect name 'kelvin_voigt_damping' is registered twice"):
         register_effect(Twice)
@@ -89,7 +89,7 @@ def test_register_rejects_duplicates(registry):
 def test_register_rejects_bad_parameter_table(registry):
     class NoBounds(Effect):
         name = "no_bounds"
-        parameters = (EffectParameter("x", "m", 1.0, (2.0, 1.0), "doc"),)
+        parameters = (Parameter("x", "m", "doc", 1.0, bounds=(2.0, 1.0)),)
 
     with pytest.raises(PluginError, match=r"bounds must be 0 < lo < hi"):
         register_effect(NoBounds)
@@ -106,7 +106,7 @@ def test_plain_tuple_parameters(registry, arm):
         def apply(self, model, values, context):
             return model
 
-    assert isinstance(Plain.parameters[0], EffectParameter) and Plain.parameters[0].bounds == (1e-3, 10.0)
+    assert isinstance(Plain.parameters[0], Parameter) and Plain.parameters[0].bounds == (1e-3, 10.0)
     assert apply_effects(arm, [{"name": "plain_tuple_effect", "k": 1.0}]).info["effects"][0]["parameters"] == {"k": 1.0}
 
 

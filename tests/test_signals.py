@@ -168,11 +168,11 @@ def test_table_from_measurement(tmp_path, suffix):
 @pytest.mark.parametrize("cls", list(S.SIGNALS.values()), ids=list(S.SIGNALS))
 def test_registry_entry_is_documented(cls):
     assert S.SIGNALS[cls.name] is cls and dataclasses.is_dataclass(cls) and cls.__dataclass_params__.frozen
-    keys = [p.key for p in cls.parameters]
+    keys = [p.name for p in cls.parameters]
     assert {f.name for f in dataclasses.fields(cls)} <= set(keys)
     assert "Parameters\n----------" in cls.__doc__
     for p in cls.parameters:
-        assert f"\n{p.key} : " in cls.__doc__ and p.doc, p.key
+        assert f"\n{p.name} : " in cls.__doc__ and p.doc, p.name
 
 
 def test_register_rejects_duplicate_name():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from flexsim.registry import REQUIRED
+
 KINDS = ("controllers", "effects", "integrators", "arms")
 
 
@@ -55,6 +57,6 @@ def run(args) -> int:
         if extra:
             print(f"    {extra}")
         for pname, unit, default, pdoc in params:
-            d = "required" if default is None else (default if isinstance(default, str) else f"default {default}")
+            d = "required" if default is None or default is REQUIRED else (default if isinstance(default, str) else f"default {default}")
             print(f"    {pname} [{unit}] ({d}): {pdoc}")
     return 0

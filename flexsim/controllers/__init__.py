@@ -9,49 +9,23 @@ decorated with :func:`register_controller` (see docs/controllers.md).
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
-import numpy as np
+from flexsim.errors import PluginError, ScenarioError, did_you_mean, located
+from flexsim.controllers.base import (CONTROLLERS, Controller, LinearRealization, close_loop_linear, get_controller,
+                                      register_controller)
+from flexsim.controllers.damaren1998 import MuTipPD, RigidInverseDynamics
+from flexsim.controllers.liu2016 import PassivePD, PassivePDBeamCompensator, RootMomentInput, warn
+from flexsim.controllers.pd import HubPD
 
-from flexsim.errors import PluginError, ScenarioError, located
-from flexsim.files.modelfile import nearest
-from flexsim.registry import Registry
-from flexsim.controllers.base import Controller, LinearRealization, close_loop_linear
-
-#: registry key -> controller class
-CONTROLLERS = Registry("controller")
-register_controller = CONTROLLERS.register
-get_controller = CONTROLLERS.lookup
+#: the built-in controllers, imported explicitly so that a broken one fails at import
+BUILTIN = (RootMomentInput, PassivePD, PassivePDBeamCompensator, HubPD, RigidInverseDynamics, MuTipPD)
 
 
-from flexsim.controllers.liu2016 import PassivePD, PassivePDBeamCompensator, RootMomentInput  # noqa: E402
-from flexsim.controllers.pd import HubPD  # noqa: E402
-from flexsim.controllers import damaren1998  # noqa: E402,F401  (registers rigid_inverse_dynamics, mu_tip_pd)
 
-for _cls in (RootMomentInput, PassivePD, PassivePDBeamCompensator, HubPD):
-    register_controller(_cls)
-
-
-_LOADED: set[Path] = set()
-
-
-def load_user_controllers(path: str | Path) -> None:
-    """Import a user's Python file that registers controllers (once per file)."""
-    path = Path(path)
-    if not path.exists():
-        raise PluginError(f"{path}: controller file not found")
-    if path.resolve() in _LOADED:
-        return
-    _LOADED.add(path.resolve())
-    spec = importlib.util.spec_from_file_location(f"flexsim_user_controllers_{abs(hash(str(path)))}", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    try:
-        spec.loader.exec_module(module)
-    except Exception as exc:  # a user's file: report it on one line
-        raise PluginError(f"{path}: importing the controller file failed: {type(exc).__name__}: {exc}") from None
+def load_user_controllers(path: str | Path) -> list[str]:
+    """Import a user's Python file that registers controllers (once per file); the keys it added."""
+    return CONTROLLERS.load_file(path)
 
 
 def _resolve(table: dict, where: str, base: Path):
@@ -70,12 +44,12 @@ def _resolve(table: dict, where: str, base: Path):
     params = {}
     for key, value in table.items():
         if key not in declared:
-            raise ScenarioError(located(where, f"controller.{key}", f"unknown parameter of {name!r}{nearest(key, declared)}; parameters: {', '.join(declared) or 'none'}"))
+            raise ScenarioError(located(where, f"controller.{key}", f"unknown parameter of {name!r}{did_you_mean(key, declared)}; parameters: {', '.join(declared) or 'none'}"))
         fault = declared[key].check(value)
         if fault:
             raise ScenarioError(located(where, f"controller.{key}", fault))
         params[key] = value
-    missing = [p.name for p in cls.parameters if p.default is None and p.name not in params]
+    missing = [p.name for p in cls.parameters if p.required and p.name not in params]
     if missing:
         raise ScenarioError(located(where, "controller", f"{name!r} needs parameters: {', '.join(missing)}"))
     for p in cls.parameters:
@@ -102,8 +76,6 @@ def close_loop(model, table: dict, signals: dict, scenario) -> tuple:
     base = Path(scenario.path).parent if scenario.path else Path(".")
     cls, params = _resolve(table, where, base)
     ctrl = cls(params)
-    from flexsim.controllers.liu2016 import warn
-
     warn(ctrl.warnings(model, signals))
     if hasattr(ctrl, "augment"):
         closed = ctrl.augment(model)
@@ -119,5 +91,5 @@ def close_loop(model, table: dict, signals: dict, scenario) -> tuple:
     return closed, sig, {"name": cls.name, "parameters": params, "states": states}
 
 
-__all__ = ["CONTROLLERS", "Controller", "LinearRealization", "close_loop", "close_loop_linear", "get_controller",
+__all__ = ["BUILTIN", "CONTROLLERS", "Controller", "LinearRealization", "close_loop", "close_loop_linear", "get_controller",
            "register_controller", "load_user_controllers"]

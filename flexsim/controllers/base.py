@@ -25,7 +25,7 @@ import numpy as np
 
 from flexsim.errors import PluginError
 from flexsim.model.form import Channel, Model
-from flexsim.params import Parameter
+from flexsim.registry import Parameter, Registry
 
 
 @dataclass(frozen=True)
@@ -76,7 +76,7 @@ class Controller:
     """Base class of controller plugins.
 
     Subclasses set ``name`` (registry key), ``parameters`` (table of
-    :class:`flexsim.params.Parameter`), ``sensors``, ``references``,
+    :class:`flexsim.registry.Parameter`), ``sensors``, ``references``,
     ``actuators``, and implement :meth:`realization` (linear controllers)
     or :meth:`output` / :meth:`update` with ``nstates`` (others).
     """
@@ -108,6 +108,12 @@ class Controller:
     def warnings(self, plant: Model, references: dict) -> list[str]:
         """Conditions where the controller or the model leaves its range of validity."""
         return []
+
+
+#: registry key -> controller class
+CONTROLLERS = Registry("controller", base=Controller)
+register_controller = CONTROLLERS.register
+get_controller = CONTROLLERS.lookup
 
 
 def close_loop_linear(plant: Model, ctrl: LinearRealization) -> Model:

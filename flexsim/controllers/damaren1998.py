@@ -51,9 +51,8 @@ import math
 import numpy as np
 
 from flexsim.model import kinematics
-from flexsim.params import Parameter
-from flexsim.controllers import register_controller
-from flexsim.controllers.base import Controller
+from flexsim.registry import Parameter
+from flexsim.controllers.base import Controller, register_controller
 
 #: end-effector reference channels written by both controllers, with units
 REFERENCE_OUTPUTS = {"tip_x_reference": "m", "tip_y_reference": "m"}

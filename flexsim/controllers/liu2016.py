@@ -27,13 +27,19 @@ measured signal.
 from __future__ import annotations
 
 import warnings as _warnings
+from dataclasses import replace as _replace
 
 import numpy as np
+import scipy.linalg as la
 
 from flexsim.errors import PluginError
-from flexsim.model.form import Model
-from flexsim.params import Parameter
-from flexsim.controllers.base import Controller, LinearRealization
+from flexsim.exact.roots import beta_roots, delta_roots
+from flexsim.model.assembly import assemble_beam
+from flexsim.model.elements import linear_load
+from flexsim.model.form import Channel, Model
+from flexsim.model.mesh import BeamMesh
+from flexsim.registry import Parameter
+from flexsim.controllers.base import Controller, LinearRealization, register_controller
 
 #: k at which the passivity of ŝ G_fu is lost (Liu 2016, sec. 6)
 PASSIVITY_LIMIT_K = 0.730
@@ -52,8 +58,6 @@ def compensator_realization(plant: Model, k: float, modes: int):
     Each section (p²/z²)(ŝ² + z²)/(ŝ² + p²) = (p²/z²)[1 + (z² − p²)/(t_s² (s² + p²/t_s²))],
     p = ω_βn, z = ω_δn, has the states (x1, x1') with x1'' = −(p/t_s)² x1 + input.
     """
-    from flexsim.exact.roots import beta_roots, delta_roots
-
     if modes < 1:
         raise PluginError(f"compensator_modes must be >= 1; got {modes}")
     length, eps, ts = _arm_constants(plant)
@@ -84,6 +88,7 @@ def compensator_realization(plant: Model, k: float, modes: int):
     return A, B, C, D
 
 
+@register_controller
 class RootMomentInput(Controller):
     """Root-moment input (Liu eq. 8): τ = u(t) + EI v_xx(0, t), so that I_h θ'' = u.
 
@@ -103,6 +108,7 @@ class RootMomentInput(Controller):
         )
 
 
+@register_controller
 class PassivePD(Controller):
     """Passive PD on f with the parallel compensator truncated to N_c modes of Table 1.
 
@@ -116,8 +122,8 @@ class PassivePD(Controller):
     name = "passive_pd_modal"
     parameters = (
         Parameter("k", "1", "virtual contact force parameter k of eq. 34 (passive for k < 0.730)", 0.7, positive=False),
-        Parameter("kp", "1", "proportional gain k_p of eq. 44 (dimensionless)", None),
-        Parameter("kd", "1", "derivative gain k_d of eq. 44 (dimensionless)", None),
+        Parameter("kp", "1", "proportional gain k_p of eq. 44 (dimensionless)"),
+        Parameter("kd", "1", "derivative gain k_d of eq. 44 (dimensionless)"),
         Parameter("compensator_modes", "1", "modes N_c of the finite compensator T_Nc", 6),
     )
     sensors = ("contact_force", "root_moment")
@@ -206,10 +212,6 @@ def _compensator_beam(plant: Model, elements: int):
     Returns (M, K, load per unit u, tip DOF index) on the DOFs
     (w_1, w_1', ..., w_N, w_N') (root clamped).
     """
-    from flexsim.model.assembly import assemble_beam
-    from flexsim.model.elements import linear_load
-    from flexsim.model.mesh import BeamMesh
-
     p = plant.params
     length, rho, EI, Ih = p["link.length"], p["link.mass_per_length"], p["link.EI"], p["hub.inertia"]
     mesh = BeamMesh(length, elements)
@@ -222,6 +224,7 @@ def _compensator_beam(plant: Model, elements: int):
     return M[keep][:, keep].toarray(), K[keep][:, keep].toarray(), load[keep], keep.size - 2
 
 
+@register_controller
 class PassivePDBeamCompensator(Controller):
     """Passive PD on the virtual contact force (Liu eqs. 8, 34, 44) with the parallel
     compensator T realized as a finite-element beam.
@@ -249,8 +252,8 @@ class PassivePDBeamCompensator(Controller):
     name = "passive_pd"
     parameters = (
         Parameter("k", "1", "virtual contact force parameter k of eq. 34 (passive for k < 0.730)", 0.7, positive=False),
-        Parameter("kp", "1", "proportional gain k_p of eq. 44 (dimensionless)", None),
-        Parameter("kd", "1", "derivative gain k_d of eq. 44 (dimensionless)", None),
+        Parameter("kp", "1", "proportional gain k_p of eq. 44 (dimensionless)"),
+        Parameter("kd", "1", "derivative gain k_d of eq. 44 (dimensionless)"),
         Parameter("compensator_elements", "1", "elements of the compensator beam (0: those of the plant)", 0, positive=False),
     )
     sensors = ("contact_force", "root_moment")
@@ -260,9 +263,6 @@ class PassivePDBeamCompensator(Controller):
 
     def augment(self, plant: Model) -> Model:
         """The closed loop: plant + compensator beam + PD constraint (class docstring)."""
-        from dataclasses import replace as _replace
-
-        from flexsim.model.form import Channel
 
         k, kp, kd = float(self.params["k"]), float(self.params["kp"]), float(self.params["kd"])
         if not kd > 0:
@@ -378,7 +378,6 @@ def _bumpless_zeta(c_d: float):
     """
 
     def initialize(model: Model, q0: np.ndarray, v0: np.ndarray, z0: np.ndarray, r0: np.ndarray) -> np.ndarray:
-        import scipy.linalg as la
 
         b = model.block
         n2, mp, n1 = model.n2, model.m_pos, model.n1

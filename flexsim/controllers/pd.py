@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from flexsim.model.form import Model
-from flexsim.params import Parameter
-from flexsim.controllers.base import Controller, LinearRealization
+from flexsim.registry import Parameter
+from flexsim.controllers.base import Controller, LinearRealization, register_controller
 
 
+@register_controller
 class HubPD(Controller):
     """Collocated PD on the hub angle: τ = k_p (θ_ref − θ) − k_d θ'.
 
@@ -17,8 +18,8 @@ class HubPD(Controller):
 
     name = "hub_pd"
     parameters = (
-        Parameter("kp", "N m/rad", "proportional gain", None),
-        Parameter("kd", "N m s/rad", "derivative gain", None, positive=False),
+        Parameter("kp", "N m/rad", "proportional gain"),
+        Parameter("kd", "N m s/rad", "derivative gain", positive=False),
     )
     sensors = ("hub_angle", "hub_rate")
     references = ("hub_angle_reference",)

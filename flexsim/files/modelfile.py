@@ -7,14 +7,15 @@ effects added to it. The format is documented in ``docs/model_files.md``.
 
 from __future__ import annotations
 
-import difflib
 from dataclasses import dataclass, field, replace
-
-import numpy as np
 from pathlib import Path
 
-from flexsim.errors import ModelFileError, located
-from flexsim.params import Parameter
+from flexsim.errors import ModelFileError, did_you_mean, located
+from flexsim.files.toml import read_toml
+from flexsim.model.arms import ARMS
+from flexsim.model.effects import apply_effects
+from flexsim.model.form import Model
+from flexsim.registry import Parameter
 
 TOP_LEVEL_KEYS = ("arm", "name", "description", "reference", "mesh", "effects", "configuration")
 #: keys of the [configuration] table (two-link arm: the linearization point) [rad]
@@ -23,22 +24,12 @@ MESH_KEYS = ("elements",)
 
 
 def _arm_parameters(arm: str) -> tuple[Parameter, ...]:
-    from flexsim.model.arms import ARMS
-
     return ARMS[arm].PARAMETERS
 
 
 def known_arms() -> list[str]:
     """Registry keys of the arm kinds."""
-    from flexsim.model.arms import ARMS
-
     return sorted(ARMS)
-
-
-def nearest(word: str, choices) -> str:
-    """' (did you mean X?)' for the closest of ``choices``, or ''."""
-    match = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.5)
-    return f" (did you mean {match[0]!r}?)" if match else ""
 
 
 @dataclass(frozen=True)
@@ -91,7 +82,7 @@ class ModelSpec:
                 params[key] = float(value)
             else:
                 raise ModelFileError(
-                    located(where, key, f"unknown parameter{nearest(key, list(declared) + ['mesh.elements'])}; "
+                    located(where, key, f"unknown parameter{did_you_mean(key, list(declared) + ['mesh.elements'])}; "
                             f"known: {', '.join(sorted(declared))}, mesh.elements")
                 )
         return replace(self, params=params, elements=elements)
@@ -111,7 +102,7 @@ def parse(data: dict, path: str | None = None, text: str = "") -> ModelSpec:
     if arm is None:
         raise ModelFileError(located(where, "arm", f"missing; must be one of {known_arms()}"))
     if arm not in known_arms():
-        raise ModelFileError(located(where, "arm", f"unknown arm {arm!r}{nearest(str(arm), known_arms())}; must be one of {known_arms()}"))
+        raise ModelFileError(located(where, "arm", f"unknown arm {arm!r}{did_you_mean(str(arm), known_arms())}; must be one of {known_arms()}"))
     declared = {p.name: p for p in _arm_parameters(arm)}
     groups = sorted({name.split(".")[0] for name in declared})
     for key in data:
@@ -121,7 +112,7 @@ def parse(data: dict, path: str | None = None, text: str = "") -> ModelSpec:
             continue
         choices = list(TOP_LEVEL_KEYS) + groups
         raise ModelFileError(
-            located(where, key, f"unknown key{nearest(key, choices)}; allowed: {', '.join(choices)}")
+            located(where, key, f"unknown key{did_you_mean(key, choices)}; allowed: {', '.join(choices)}")
         )
     del unknown
     params: dict[str, float] = {}
@@ -132,7 +123,7 @@ def parse(data: dict, path: str | None = None, text: str = "") -> ModelSpec:
             name = f"{group}.{sub}"
             if name not in declared:
                 raise ModelFileError(
-                    located(where, name, f"unknown parameter{nearest(name, declared)}; known: {', '.join(sorted(declared))}")
+                    located(where, name, f"unknown parameter{did_you_mean(name, declared)}; known: {', '.join(sorted(declared))}")
                 )
             fault = declared[name].check(value)
             if fault:
@@ -140,7 +131,7 @@ def parse(data: dict, path: str | None = None, text: str = "") -> ModelSpec:
             params[name] = float(value)
     for name, p in declared.items():
         if name not in params:
-            if p.default is None:
+            if p.required:
                 missing.append(f"{name} [{p.unit}]")
             else:
                 params[name] = float(p.default)
@@ -151,7 +142,7 @@ def parse(data: dict, path: str | None = None, text: str = "") -> ModelSpec:
         raise ModelFileError(located(where, "mesh", "must be a table [mesh] with key 'elements'"))
     for key in mesh:
         if key not in MESH_KEYS:
-            raise ModelFileError(located(where, f"mesh.{key}", f"unknown key{nearest(key, MESH_KEYS)}; allowed: elements"))
+            raise ModelFileError(located(where, f"mesh.{key}", f"unknown key{did_you_mean(key, MESH_KEYS)}; allowed: elements"))
     elements = _check_elements(mesh.get("elements", 16), where)
     effects = data.get("effects", [])
     if not isinstance(effects, list) or not all(isinstance(e, dict) for e in effects):
@@ -185,36 +176,11 @@ def _check_configuration(table, arm: str, where: str) -> dict:
     out = {}
     for key, value in table.items():
         if key not in CONFIGURATION_KEYS:
-            raise ModelFileError(located(where, f"configuration.{key}", f"unknown key{nearest(key, CONFIGURATION_KEYS)}; allowed: theta1, theta2 [rad]"))
+            raise ModelFileError(located(where, f"configuration.{key}", f"unknown key{did_you_mean(key, CONFIGURATION_KEYS)}; allowed: theta1, theta2 [rad]"))
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
             raise ModelFileError(located(where, f"configuration.{key}", f"must be a number [rad]; got {value!r}"))
         out[key] = float(value)
     return out
-
-
-def with_measured_configuration(spec: "ModelSpec", measurement) -> tuple["ModelSpec", str]:
-    """For a two-link spec without ``[configuration]``: linearize at the measurement's initial joint angles.
-
-    Returns the spec and a sentence saying what was done ('' when nothing was).
-    """
-    if spec.arm != "two_link" or spec.configuration:
-        return spec, ""
-    names = ("joint_angle_1", "joint_angle_2")
-    if not all(n in measurement.channels for n in names):
-        return spec, ""
-    from flexsim.simulate.replay import replay
-
-    # first guess: the first samples; then the offset that the replayed deviations leave on average
-    # (one sample carries the sensor noise; the mean over the record does not)
-    theta = {f"theta{i + 1}": float(measurement.channels[n].values[0]) for i, n in enumerate(names)}
-    trial = replace(spec, configuration=theta)
-    rep = replay(build(trial), measurement, outputs=list(names))
-    for i, n in enumerate(names):
-        theta[f"theta{i + 1}"] += float(np.mean(measurement.channels[n].values - rep.outputs[n]))
-    note = (f"linearized at the measured joint angles theta1 = {theta['theta1']:.6g} rad, "
-            f"theta2 = {theta['theta2']:.6g} rad (the record's mean offset from the replayed deviations; "
-            "no [configuration] in the model file)")
-    return replace(spec, configuration=theta), note
 
 
 def load(path: str | Path) -> ModelSpec:
@@ -227,16 +193,12 @@ def load(path: str | Path) -> ModelSpec:
         missing, not a number or out of its bounds; the message names the
         file, the field and what is allowed.
     """
-    from flexsim.files.toml import read_toml
-
     data, text = read_toml(path, ModelFileError, "model file")
     return parse(data, str(path), text)
 
 
-def build(spec: ModelSpec):
+def build(spec: ModelSpec) -> Model:
     """Assemble the :class:`flexsim.model.form.Model` of a spec (effects applied)."""
-    from flexsim.model.arms import ARMS
-
     if spec.configuration:
         default = ARMS[spec.arm].DEFAULT_CONFIGURATION
         theta = (spec.configuration.get("theta1", default[0]), spec.configuration.get("theta2", default[1]))
@@ -244,7 +206,5 @@ def build(spec: ModelSpec):
     else:
         model = ARMS[spec.arm].build(spec.params, spec.elements)
     if spec.effects:
-        from flexsim.model.effects import apply_effects
-
         model = apply_effects(model, spec.effects, where=spec.path or spec.name)
     return model

@@ -12,9 +12,13 @@ import copy
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from flexsim.controllers import references_of
+from flexsim.errors import FlexsimError, ModelFileError, ScenarioError, did_you_mean, located
 from flexsim.files import modelfile
-from flexsim.errors import FlexsimError, ModelFileError, ScenarioError, located
-from flexsim.files.modelfile import nearest
+from flexsim.files.toml import read_toml
+from flexsim.model.arms import ARMS, PARAMETER_GROUPS
+from flexsim.simulate.integrators import INTEGRATORS
+from flexsim.simulate.signals import signal_from_spec
 
 #: allowed keys of each table, with their types (for messages)
 SCHEMA: dict[str, dict[str, tuple[type, ...]]] = {
@@ -79,7 +83,7 @@ def _check_table(where: str, table_name: str, table: dict) -> None:
         dotted = f"{table_name}.{key}" if table_name else key
         if key not in allowed:
             raise ScenarioError(
-                located(where, dotted, f"unknown key{nearest(key, allowed)}; allowed in "
+                located(where, dotted, f"unknown key{did_you_mean(key, allowed)}; allowed in "
                         f"{'[' + table_name + ']' if table_name else 'the top level'}: {', '.join(allowed)}")
             )
         types = allowed[key]
@@ -109,7 +113,7 @@ def parse(data: dict, path: str | None = None, text: str = "", overrides: dict |
     overrides = dict(overrides or {})
     model_overrides: dict = {}
     for key, value in overrides.items():
-        if key.split(".")[0] in ("link", "hub", "tip", "rotor", "link1", "link2", "tip1", "tip2", "rotor1", "rotor2", "mesh"):
+        if key.split(".")[0] in PARAMETER_GROUPS + ("mesh",):
             model_overrides[key] = value
         else:
             _set_dotted(data, key, value, "--set")
@@ -137,11 +141,9 @@ def parse(data: dict, path: str | None = None, text: str = "", overrides: dict |
         raise ScenarioError(str(exc)) from None
     solver = {**SOLVER_DEFAULTS, **data.get("solver", {})}
     if solver["backend"] not in BACKENDS:
-        raise ScenarioError(located(where, "solver.backend", f"unknown backend {solver['backend']!r}{nearest(solver['backend'], BACKENDS)}; allowed: {', '.join(BACKENDS)}"))
-    from flexsim.simulate.integrators import INTEGRATORS
-
+        raise ScenarioError(located(where, "solver.backend", f"unknown backend {solver['backend']!r}{did_you_mean(solver['backend'], BACKENDS)}; allowed: {', '.join(BACKENDS)}"))
     if solver["integrator"] not in INTEGRATORS:
-        raise ScenarioError(located(where, "solver.integrator", f"unknown integrator {solver['integrator']!r}{nearest(solver['integrator'], INTEGRATORS)}; allowed: {', '.join(sorted(INTEGRATORS))}"))
+        raise ScenarioError(located(where, "solver.integrator", f"unknown integrator {solver['integrator']!r}{did_you_mean(solver['integrator'], INTEGRATORS)}; allowed: {', '.join(sorted(INTEGRATORS))}"))
     for key in ("beta", "gamma", "spectral_radius"):
         if key in solver and key not in INTEGRATOR_OPTIONS.get(solver["integrator"], ()):
             raise ScenarioError(located(where, f"solver.{key}", f"is not an option of integrator {solver['integrator']!r}; its options: {', '.join(INTEGRATOR_OPTIONS[solver['integrator']]) or 'none'}"))
@@ -161,23 +163,20 @@ def parse(data: dict, path: str | None = None, text: str = "", overrides: dict |
     initial = dict(data.get("initial", {}))
     state = initial.get("state", "rest")
     if state not in INITIAL_STATES:
-        raise ScenarioError(located(where, "initial.state", f"unknown state {state!r}{nearest(state, INITIAL_STATES)}; allowed: {', '.join(INITIAL_STATES)}"))
+        raise ScenarioError(located(where, "initial.state", f"unknown state {state!r}{did_you_mean(state, INITIAL_STATES)}; allowed: {', '.join(INITIAL_STATES)}"))
     if state == "rest" and ({"contact_force", "hub_torque"} & set(initial)):
         raise ScenarioError(located(where, "initial.state", "contact_force/hub_torque need state = \"equilibrium\""))
     shape = initial.get("perturbation_shape", "static")
     if shape not in ("static", "coordinate"):
-        raise ScenarioError(located(where, "initial.perturbation_shape", f"unknown shape {shape!r}{nearest(shape, ('static', 'coordinate'))}; allowed: static (the other coordinates relax statically), coordinate (only the named coordinate moves)"))
+        raise ScenarioError(located(where, "initial.perturbation_shape", f"unknown shape {shape!r}{did_you_mean(shape, ('static', 'coordinate'))}; allowed: static (the other coordinates relax statically), coordinate (only the named coordinate moves)"))
     if state == "equilibrium" and len({"contact_force", "hub_torque"} & set(initial)) != 1:
         raise ScenarioError(located(where, "initial", "state = \"equilibrium\" needs exactly one of contact_force [N] or hub_torque [N m]"))
     inputs = data.get("inputs", {})
-    from flexsim.model.arms import ARMS
-    from flexsim.controllers import references_of
-
     controller = dict(data.get("controller", {}))
     arm_inputs = tuple(ARMS[spec.arm].INPUTS) + references_of(controller, where, base)
     for name, sig in inputs.items():
         if name not in arm_inputs:
-            raise ScenarioError(located(where, f"inputs.{name}", f"not an input of arm {spec.arm!r} nor a reference of the controller{nearest(name, arm_inputs)}; allowed: {', '.join(arm_inputs)}"))
+            raise ScenarioError(located(where, f"inputs.{name}", f"not an input of arm {spec.arm!r} nor a reference of the controller{did_you_mean(name, arm_inputs)}; allowed: {', '.join(arm_inputs)}"))
         if not isinstance(sig, dict):
             raise ScenarioError(located(where, f"inputs.{name}", "must be a signal table, e.g. {type = \"constant\", value = 0.9}"))
         _build_signal(sig, f"{where}: inputs.{name}", base)
@@ -197,8 +196,6 @@ def parse(data: dict, path: str | None = None, text: str = "", overrides: dict |
 
 
 def _build_signal(spec: dict, where: str, base: Path):
-    from flexsim.simulate.signals import signal_from_spec
-
     spec = dict(spec)
     if spec.get("type") == "table" and "file" in spec and not Path(spec["file"]).is_absolute():
         spec["file"] = str((base / spec["file"]).resolve())
@@ -227,7 +224,5 @@ def load(path: str | Path, overrides: dict | None = None) -> Scenario:
         wrong type, missing model file, a step larger than the end time; the
         message names the file, the key and the fix.
     """
-    from flexsim.files.toml import read_toml
-
     data, text = read_toml(path, ScenarioError, "scenario file")
     return parse(data, str(path), text, overrides)

@@ -40,6 +40,7 @@ from scipy import stats
 from scipy.optimize import least_squares
 
 from flexsim.errors import FlexsimError
+from flexsim.judge.configuration import with_measured_configuration
 from flexsim.model.form import Model
 from flexsim.simulate.replay import Convergence, Replay, blas_threads, discretize, estimate_noise, state_space
 
@@ -635,7 +636,7 @@ def compare_spec(spec, measurement, refine: bool = True, tolerance: float = 0.1,
     from flexsim.files import modelfile
     from flexsim.simulate.replay import converged_replay
 
-    spec, note = modelfile.with_measured_configuration(spec, measurement)
+    spec, note = with_measured_configuration(spec, measurement)
     if note and progress is not None:
         progress(note)
 

@@ -57,6 +57,7 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
+from flexsim.judge.configuration import with_measured_configuration
 from flexsim.judge.compare import Comparison, check_compatible, compare, compared_outputs, finite_json, rms
 from flexsim.model.effects import EFFECTS, apply_effects, get_effect
 from flexsim.errors import FlexsimError, PluginError
@@ -543,7 +544,7 @@ def diagnose(
 
     wall0 = _time.perf_counter()
     say = progress or (lambda text: None)
-    spec, note = modelfile.with_measured_configuration(spec, measurement)
+    spec, note = with_measured_configuration(spec, measurement)
     if note:
         say(note)
     if workers is None:

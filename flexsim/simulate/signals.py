@@ -22,18 +22,19 @@ Examples
 
 from __future__ import annotations
 
-import difflib
 import inspect
 import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar
 
 import numpy as np
 
-from flexsim.errors import ScenarioError
+from flexsim.errors import ScenarioError, did_you_mean
+from flexsim.files.measurement import read
+from flexsim.registry import REQUIRED, Parameter, Registry
 
 __all__ = [
     "SIGNALS",
@@ -41,7 +42,7 @@ __all__ = [
     "Constant",
     "Exponentials",
     "Multisine",
-    "Param",
+    "Parameter",
     "RaisedCosineStep",
     "Ramp",
     "Signal",
@@ -53,9 +54,6 @@ __all__ = [
     "table_from_measurement",
 ]
 
-#: Default of a parameter that a spec must give.
-REQUIRED = object()
-
 #: Converts a spec value at ``place`` (``"<where>: <key>"``) to the field's value;
 #: the third argument is the directory relative file names are taken from.
 Converter = Callable[[Any, str, "Path | None"], Any]
@@ -65,9 +63,8 @@ Converter = Callable[[Any, str, "Path | None"], Any]
 
 
 def _did_you_mean(word: str, names: Sequence[str]) -> str:
-    """Return ``"; did you mean 'x'?"`` for the nearest name (difflib), or ``""``."""
-    near = difflib.get_close_matches(word, list(names), n=1)
-    return f"; did you mean {near[0]!r}?" if near else ""
+    """``"; did you mean 'x'?"`` after a list of the known names (difflib's default cutoff)."""
+    return did_you_mean(word, names, "; did you mean {!r}?", cutoff=0.6)
 
 
 def _choices(names: Sequence[str]) -> str:
@@ -117,12 +114,13 @@ def signal_list(value: Any, place: str, directory: Path | None = None) -> tuple[
     return tuple(signal_from_spec(item, f"{place}[{i}]", directory) for i, item in enumerate(value))
 
 
-_TYPE_NAMES: dict[Converter, str] = {
-    number: "float",
-    numbers: "array of float",
-    pairs: "array of [float, float]",
-    text: "str",
-    signal_list: "array of signal tables",
+#: kind of a parameter -> its converter and its type in the generated docs
+_CONVERTERS: dict[str, tuple[Converter, str]] = {
+    "number": (number, "float"),
+    "numbers": (numbers, "array of float"),
+    "pairs": (pairs, "array of [float, float]"),
+    "text": (text, "str"),
+    "signals": (signal_list, "array of signal tables"),
 }
 
 
@@ -147,14 +145,9 @@ def _finite(key: str, value: float, unit: str) -> None:
 # --------------------------------------------------------------------------- base class and registry
 
 
-class Param(NamedTuple):
-    """One row of a signal's ``parameters`` table."""
-
-    key: str
-    unit: str
-    default: Any
-    doc: str
-    convert: Converter = number
+def _param(name: str, unit: str, default: Any, doc: str, kind: str = "number") -> Parameter:
+    """One row of a signal's ``parameters`` table: any sign, ``inf`` allowed (the signal checks its ranges)."""
+    return Parameter(name, unit, doc, default, positive=None, finite=False, kind=kind)
 
 
 class Signal:
@@ -162,8 +155,8 @@ class Signal:
 
     #: Registry key, the ``type`` of a spec.
     name: ClassVar[str]
-    #: Spec keys: ``(key, unit, default, doc, converter)``; default ``REQUIRED`` if none.
-    parameters: ClassVar[tuple[Param, ...]]
+    #: Spec keys (:class:`flexsim.registry.Parameter`); default ``REQUIRED`` if a spec must give it.
+    parameters: ClassVar[tuple[Parameter, ...]]
 
     def __call__(self, t: float | np.ndarray) -> float | np.ndarray:
         """Value at time(s) `t` [s], in [u]; a float for scalar `t`, else an array of its shape."""
@@ -203,7 +196,7 @@ def _scalar_or_array(function: Callable[[np.ndarray], np.ndarray], t: float | np
 
 def _spec_values(cls: type[Signal], spec: Mapping[str, Any], where: str, directory: Path | None) -> dict[str, Any]:
     """Check the keys of `spec` against ``cls.parameters`` and convert the values."""
-    table = {p.key: p for p in cls.parameters}
+    table = {p.name: p for p in cls.parameters}
     allowed = ["type", *table]
     for key in spec:
         if key not in table and key != "type":
@@ -211,17 +204,17 @@ def _spec_values(cls: type[Signal], spec: Mapping[str, Any], where: str, directo
                 f"{where}: {key}: unknown key for type {cls.name!r}; allowed keys: {_choices(allowed)}"
                 f"{_did_you_mean(str(key), allowed)}"
             )
-    missing = [p.key for p in cls.parameters if p.default is REQUIRED and p.key not in spec]
+    missing = [p.name for p in cls.parameters if p.required and p.name not in spec]
     if missing:
         raise ScenarioError(f"{where}: type {cls.name!r}: missing required key(s) {_choices(missing)}")
     return {
-        key: p.convert(spec[key], f"{where}: {key}", directory) if key in spec else p.default
+        key: _CONVERTERS[p.kind][0](spec[key], f"{where}: {key}", directory) if key in spec else p.default
         for key, p in table.items()
     }
 
 
 #: Signal classes by registry key.
-SIGNALS: dict[str, type[Signal]] = {}
+SIGNALS = Registry("signal", base=Signal)
 
 
 def register(cls: type[Signal]) -> type[Signal]:
@@ -229,23 +222,21 @@ def register(cls: type[Signal]) -> type[Signal]:
 
     Raises
     ------
-    ValueError
-        If another signal already has the name.
+    PluginError
+        If another signal already has the name (a ``ValueError``).
     """
-    if cls.name in SIGNALS:
-        raise ValueError(f"signal name {cls.name!r} already registered by {SIGNALS[cls.name].__name__}")
-    SIGNALS[cls.name] = cls
+    SIGNALS.register(cls)
     cls.__doc__ = _with_parameter_docs(inspect.cleandoc(cls.__doc__ or cls.__name__), cls.parameters)
     return cls
 
 
-def _with_parameter_docs(doc: str, parameters: tuple[Param, ...]) -> str:
+def _with_parameter_docs(doc: str, parameters: tuple[Parameter, ...]) -> str:
     """Insert a numpydoc Parameters section made from `parameters` before Notes (or at the end)."""
     rows = ["Parameters", "----------"]
     for p in parameters:
         default = {id(REQUIRED): "required", id(None): "optional"}.get(id(p.default), f"default {p.default!r}")
         unit = f" [{p.unit}]" if p.unit else ""
-        rows += [f"{p.key} : {_TYPE_NAMES[p.convert]}{unit}, {default}", f"    {p.doc}"]
+        rows += [f"{p.name} : {_CONVERTERS[p.kind][1]}{unit}, {default}", f"    {p.doc}"]
     section = "\n".join(rows)
     head, sep, notes = doc.partition("\nNotes\n-----")
     return f"{head.rstrip()}\n\n{section}\n" + (f"\nNotes\n-----{notes}" if sep else "")
@@ -307,7 +298,7 @@ class Constant(Signal):
     """Constant value."""
 
     name: ClassVar[str] = "constant"
-    parameters: ClassVar[tuple[Param, ...]] = (Param("value", "u", REQUIRED, "Value at all times."),)
+    parameters: ClassVar[tuple[Parameter, ...]] = (_param("value", "u", REQUIRED, "Value at all times."),)
 
     value: float
 
@@ -334,11 +325,11 @@ class Ramp(Signal):
     """
 
     name: ClassVar[str] = "ramp"
-    parameters: ClassVar[tuple[Param, ...]] = (
-        Param("slope", "u/s", None, "Rate of change during the ramp; give this or `final`."),
-        Param("final", "u", None, "Value held after the ramp; give this or `slope`."),
-        Param("start", "s", 0.0, "Time the ramp begins; 0 before."),
-        Param("duration", "s", math.inf, "Length of the ramp; inf ramps for ever."),
+    parameters: ClassVar[tuple[Parameter, ...]] = (
+        _param("slope", "u/s", None, "Rate of change during the ramp; give this or `final`."),
+        _param("final", "u", None, "Value held after the ramp; give this or `slope`."),
+        _param("start", "s", 0.0, "Time the ramp begins; 0 before."),
+        _param("duration", "s", math.inf, "Length of the ramp; inf ramps for ever."),
     )
 
     slope: float
@@ -375,10 +366,10 @@ class _Transition(Signal):
     duration: float
     start: float
 
-    parameters: ClassVar[tuple[Param, ...]] = (
-        Param("amplitude", "u", REQUIRED, "Value reached at start + duration and held."),
-        Param("duration", "s", REQUIRED, "Length of the transition, > 0."),
-        Param("start", "s", 0.0, "Time the transition begins; 0 before."),
+    parameters: ClassVar[tuple[Parameter, ...]] = (
+        _param("amplitude", "u", REQUIRED, "Value reached at start + duration and held."),
+        _param("duration", "s", REQUIRED, "Length of the transition, > 0."),
+        _param("start", "s", 0.0, "Time the transition begins; 0 before."),
     )
 
     def __post_init__(self) -> None:
@@ -475,9 +466,9 @@ class Exponentials(Signal):
     """
 
     name: ClassVar[str] = "exponentials"
-    parameters: ClassVar[tuple[Param, ...]] = (
-        Param("constant", "u", 0.0, "Value approached as t → ∞."),
-        Param("terms", "u, 1/s", (), "Pairs [amplitude a_i, decay rate r_i >= 0].", pairs),
+    parameters: ClassVar[tuple[Parameter, ...]] = (
+        _param("constant", "u", 0.0, "Value approached as t → ∞."),
+        _param("terms", "u, 1/s", (), "Pairs [amplitude a_i, decay rate r_i >= 0].", "pairs"),
     )
 
     constant: float = 0.0
@@ -515,14 +506,14 @@ class Chirp(Signal):
     """
 
     name: ClassVar[str] = "chirp"
-    parameters: ClassVar[tuple[Param, ...]] = (
-        Param("amplitude", "u", REQUIRED, "Amplitude of the sine."),
-        Param("f0", "Hz", REQUIRED, "Frequency at the start, >= 0."),
-        Param("f1", "Hz", REQUIRED, "Frequency at the end, > 0."),
-        Param("duration", "s", REQUIRED, "Length of the sweep, > 0."),
-        Param("start", "s", 0.0, "Time the sweep begins."),
-        Param("taper_in", "s", 0.0, "Length of the raised-cosine fade-in."),
-        Param("taper_out", "s", 0.0, "Length of the raised-cosine fade-out."),
+    parameters: ClassVar[tuple[Parameter, ...]] = (
+        _param("amplitude", "u", REQUIRED, "Amplitude of the sine."),
+        _param("f0", "Hz", REQUIRED, "Frequency at the start, >= 0."),
+        _param("f1", "Hz", REQUIRED, "Frequency at the end, > 0."),
+        _param("duration", "s", REQUIRED, "Length of the sweep, > 0."),
+        _param("start", "s", 0.0, "Time the sweep begins."),
+        _param("taper_in", "s", 0.0, "Length of the raised-cosine fade-in."),
+        _param("taper_out", "s", 0.0, "Length of the raised-cosine fade-out."),
     )
 
     amplitude: float
@@ -589,10 +580,10 @@ class Multisine(Signal):
     """
 
     name: ClassVar[str] = "multisine"
-    parameters: ClassVar[tuple[Param, ...]] = (
-        Param("frequencies", "Hz", REQUIRED, "Frequencies f_k, each >= 0.", numbers),
-        Param("amplitudes", "u", REQUIRED, "Amplitudes a_k, one per frequency.", numbers),
-        Param("phases", "rad", None, "Phases φ_k, one per frequency; zeros if not given.", numbers),
+    parameters: ClassVar[tuple[Parameter, ...]] = (
+        _param("frequencies", "Hz", REQUIRED, "Frequencies f_k, each >= 0.", "numbers"),
+        _param("amplitudes", "u", REQUIRED, "Amplitudes a_k, one per frequency.", "numbers"),
+        _param("phases", "rad", None, "Phases φ_k, one per frequency; zeros if not given.", "numbers"),
     )
 
     frequencies: tuple[float, ...]
@@ -627,8 +618,8 @@ class Sum(Signal):
     """Sum of signals, e.g. a smoothstep ramp plus a chirp."""
 
     name: ClassVar[str] = "sum"
-    parameters: ClassVar[tuple[Param, ...]] = (
-        Param("signals", "", REQUIRED, "Signal tables to add, each with its own type.", signal_list),
+    parameters: ClassVar[tuple[Parameter, ...]] = (
+        _param("signals", "", REQUIRED, "Signal tables to add, each with its own type.", "signals"),
     )
 
     signals: tuple[Signal, ...]
@@ -671,13 +662,13 @@ class Table(Signal):
     """
 
     name: ClassVar[str] = "table"
-    parameters: ClassVar[tuple[Param, ...]] = (
-        Param("time", "s", None, "Sample times, strictly increasing.", numbers),
-        Param("value", "u", None, "Values at the sample times, one per time.", numbers),
-        Param("hold", "", None, "'linear' or 'zero_order'; default 'linear' (or the file's input_hold).", text),
-        Param("file", "", None, "Measurement file to take time and value from (a relative path is "
-              "taken from `directory` of signal_from_spec).", text),
-        Param("channel", "", None, "Channel of `file` to replay, e.g. 'hub_torque'.", text),
+    parameters: ClassVar[tuple[Parameter, ...]] = (
+        _param("time", "s", None, "Sample times, strictly increasing.", "numbers"),
+        _param("value", "u", None, "Values at the sample times, one per time.", "numbers"),
+        _param("hold", "", None, "'linear' or 'zero_order'; default 'linear' (or the file's input_hold).", "text"),
+        _param("file", "", None, "Measurement file to take time and value from (a relative path is "
+              "taken from `directory` of signal_from_spec).", "text"),
+        _param("channel", "", None, "Channel of `file` to replay, e.g. 'hub_torque'.", "text"),
     )
 
     time: np.ndarray
@@ -750,8 +741,6 @@ def table_from_measurement(path: str | os.PathLike, channel: str, hold: str | No
     ScenarioError
         If the file has no channel `channel`.
     """
-    from flexsim.files.measurement import read  # here, so that importing signals never touches h5py
-
     measurement = read(path)
     if channel not in measurement.channels:
         names = list(measurement.channels)

@@ -28,10 +28,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexsim.exact import ConstrainedArmParameters, natural_frequencies
+from flexsim.model.arms.base import ChannelDeclaration
 from flexsim.model.assembly import assemble_beam, deflection_dof, selection, slope_dof
 from flexsim.model.mesh import BeamMesh
 from flexsim.model.form import Channel, Model
-from flexsim.params import Parameter
+from flexsim.registry import Parameter
 
 #: arm kind key used in model and measurement files
 ARM = "constrained_single_link"
@@ -44,7 +46,20 @@ PARAMETERS = (
     Parameter("hub.inertia", "kg m^2", "hub moment of inertia I_h"),
 )
 
-INPUTS = ("hub_torque",)
+#: channels of this arm kind; the measured ones in the order of the format document's table
+CHANNELS = (
+    ChannelDeclaration("hub_torque", "N m", "input"),
+    ChannelDeclaration("hub_angle", "rad"),
+    ChannelDeclaration("contact_force", "N"),
+    ChannelDeclaration("root_moment", "N m"),
+    ChannelDeclaration("contact_force_reference", "N"),
+    ChannelDeclaration("hub_rate", "rad/s", measured=False),
+    ChannelDeclaration("virtual_contact_force", "N", measured=False),
+    ChannelDeclaration("control_input", "N m", measured=False),
+    ChannelDeclaration("tip_deflection", "m", measured=False),
+)
+
+INPUTS = tuple(c.name for c in CHANNELS if c.role == "input")
 
 
 def build(params: dict[str, float], elements: int) -> Model:
@@ -147,8 +162,6 @@ def build(params: dict[str, float], elements: int) -> Model:
 
 def exact_parameters(params: dict[str, float]):
     """The parameters of the exact solution module (flexsim.exact.liu2016)."""
-    from flexsim.exact import ConstrainedArmParameters
-
     return ConstrainedArmParameters(
         length=params["link.length"],
         mass_per_length=params["link.mass_per_length"],
@@ -159,6 +172,4 @@ def exact_parameters(params: dict[str, float]):
 
 def exact_frequencies(params: dict[str, float], count: int) -> np.ndarray:
     """Exact natural frequencies [rad/s] of the constrained arm (roots of Liu eq. 33)."""
-    from flexsim.exact import natural_frequencies
-
     return np.asarray(natural_frequencies(exact_parameters(params), count))

@@ -79,10 +79,11 @@ import scipy.linalg as la
 from scipy.optimize import brentq
 
 from flexsim.model import kinematics
+from flexsim.model.arms.base import ChannelDeclaration
 from flexsim.model.assembly import assemble_beam
 from flexsim.model.mesh import BeamMesh
 from flexsim.model.form import Channel, Model
-from flexsim.params import Parameter
+from flexsim.registry import Parameter
 
 #: arm kind key used in model and measurement files
 ARM = "two_link"
@@ -104,7 +105,19 @@ PARAMETERS = tuple(
     )
 )
 
-INPUTS = ("joint_torque_1", "joint_torque_2")
+#: channels of this arm kind, in the order of the format document's table
+CHANNELS = (
+    ChannelDeclaration("joint_torque_1", "N m", "input"),
+    ChannelDeclaration("joint_torque_2", "N m", "input"),
+    ChannelDeclaration("joint_angle_1", "rad"),
+    ChannelDeclaration("joint_angle_2", "rad"),
+    ChannelDeclaration("tip_x", "m"),
+    ChannelDeclaration("tip_y", "m"),
+    ChannelDeclaration("root_moment_1", "N m"),
+    ChannelDeclaration("root_moment_2", "N m"),
+)
+
+INPUTS = tuple(c.name for c in CHANNELS if c.role == "input")
 
 #: link discretizations (module docstring)
 BASES = ("hermite", "cantilever", "linear")

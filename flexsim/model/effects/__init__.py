@@ -19,29 +19,32 @@ file), the command line with ``--effects my_effects.py``, Python with
 
 from __future__ import annotations
 
-import hashlib
-import importlib.util
 import math
-import sys
 from pathlib import Path
 from typing import Iterable
 
-from flexsim.errors import ModelFileError, PluginError, located
+from flexsim.errors import ModelFileError, PluginError, did_you_mean, located
 from flexsim.model.form import Model
-from flexsim.registry import Registry
-from flexsim.model.effects.base import Effect, EffectContext, EffectOption, EffectParameter, applied, with_info
+from flexsim.registry import REQUIRED, Parameter, Registry
+from flexsim.model.effects.base import Effect, EffectContext, applied, with_info
 
 #: registry key -> effect class
-EFFECTS = Registry("effect")
+EFFECTS = Registry("effect", base=Effect)
+#: resolved path -> keys, of the user files loaded (the registry's own record)
+_LOADED_FILES = EFFECTS._files
 
-_LOADED_FILES: dict[str, list[str]] = {}
 
-
-def _nearest(word: str, choices) -> str:
-    import difflib
-
-    match = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.5)
-    return f" (did you mean {match[0]!r}?)" if match else ""
+def _declaration(row, kind: str) -> Parameter:
+    """A row of ``parameters`` or ``options`` as a :class:`Parameter` (plain tuples are accepted)."""
+    if isinstance(row, Parameter):
+        return row
+    if kind == "parameter":  # (name, unit, default, (lo, hi), doc[, aliases])
+        name, unit, default, bounds, doc, *aliases = row
+        return Parameter(name, unit, doc, default, bounds=bounds, aliases=tuple(aliases[0]) if aliases else ())
+    name, unit, default, doc, *rest = row  # (name, unit, default, doc[, kind, fit_bounds])
+    kind_, fit_bounds = (list(rest) + ["number", None])[:2]
+    return Parameter(name, unit, doc, REQUIRED if default is None else default, kind=kind_,
+                     fit_bounds=fit_bounds)
 
 
 def register_effect(cls: type) -> type:
@@ -52,21 +55,17 @@ def register_effect(cls: type) -> type:
     PluginError
         The class has no ``name``, is not an :class:`Effect`, a parameter lacks
         unit, bounds or doc, or another class is registered under the name.
-        Parameters and options given as plain tuples are converted to
-        :class:`EffectParameter` and :class:`EffectOption`.
+        Parameters and options given as plain tuples ``(name, unit, default,
+        (lo, hi), doc)`` and ``(name, unit, default, doc)`` are converted to
+        :class:`flexsim.registry.Parameter`.
     """
     if not isinstance(cls, type) or not issubclass(cls, Effect):
         raise PluginError(f"effect {cls!r} must be a subclass of flexsim.model.effects.Effect")
     name = getattr(cls, "name", "")
-    if not name or not isinstance(name, str):
-        raise PluginError(f"effect class {cls.__name__} has no 'name' (its registry key)")
-    if name in EFFECTS and EFFECTS[name] is not cls:
-        raise PluginError(f"effect name {name!r} is registered twice ({EFFECTS[name].__module__}.{EFFECTS[name].__name__}, "
-                          f"{cls.__module__}.{cls.__name__}); choose another name")
-    try:  # plain tuples (name, unit, default, bounds, doc) are accepted and converted
-        cls.parameters = tuple(p if isinstance(p, EffectParameter) else EffectParameter(*p) for p in cls.parameters)
-        cls.options = tuple(o if isinstance(o, EffectOption) else EffectOption(*o) for o in cls.options)
-    except TypeError as exc:
+    try:
+        cls.parameters = tuple(_declaration(p, "parameter") for p in cls.parameters)
+        cls.options = tuple(_declaration(o, "option") for o in cls.options)
+    except (TypeError, ValueError) as exc:
         raise PluginError(f"effect {name!r}: parameters must be (name, unit, default, (lo, hi), doc) and options "
                           f"(name, unit, default, doc); {exc}") from None
     for p in cls.parameters:
@@ -91,8 +90,7 @@ def get_effect(key) -> type:
 def load_user_effects(path: str | Path) -> list[str]:
     """Import a user's Python file (anywhere, e.g. outside flexsim/) that registers effects.
 
-    The file is imported once per resolved path (a second call returns the
-    same names without importing again).
+    The file is imported once per resolved path (``Registry.load_file``).
 
     Returns
     -------
@@ -104,40 +102,10 @@ def load_user_effects(path: str | Path) -> list[str]:
     PluginError
         The file is missing, or importing it failed (the message gives the exception on one line).
     """
-    path = Path(path).expanduser()
-    if not path.is_file():
-        raise PluginError(f"{path}: effect file not found")
-    resolved = str(path.resolve())
-    if resolved in _LOADED_FILES:
-        return list(_LOADED_FILES[resolved])
-    before = set(EFFECTS)
-    tag = hashlib.sha1(resolved.encode()).hexdigest()[:12]
-    spec = importlib.util.spec_from_file_location(f"flexsim_user_effects_{tag}", path)
-    if spec is None or spec.loader is None:
-        raise PluginError(f"{path}: not a Python file that can be imported")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    try:
-        spec.loader.exec_module(module)
-    except PluginError as exc:
-        sys.modules.pop(spec.name, None)
-        raise PluginError(f"{path}: {exc}") from None
-    except Exception as exc:  # a user's file: report it on one line
-        sys.modules.pop(spec.name, None)
-        raise PluginError(f"{path}: importing the effect file failed: {type(exc).__name__}: {exc}") from None
-    added = sorted(set(EFFECTS) - before)
-    _LOADED_FILES[resolved] = added
-    return added
+    return EFFECTS.load_file(path)
 
 
 # --------------------------------------------------------------------------- declarations
-
-
-def _number(value) -> float | None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return None
-    value = float(value)
-    return value if math.isfinite(value) else None
 
 
 def resolve_declaration(model: Model, declaration: dict, where: str = "<model>", place: str = "effects[0]",
@@ -168,7 +136,7 @@ def resolve_declaration(model: Model, declaration: dict, where: str = "<model>",
     try:
         cls = get_effect(name)
     except PluginError:
-        raise ModelFileError(located(where, f"{place}.name", f"unknown effect {name!r}{_nearest(str(name), EFFECTS)}; "
+        raise ModelFileError(located(where, f"{place}.name", f"unknown effect {name!r}{did_you_mean(name, EFFECTS)}; "
                                      f"known: {', '.join(sorted(EFFECTS))} (a user effect needs file = \"...\")")) from None
     effect = cls()
     if model.arm not in effect.arms:
@@ -189,28 +157,20 @@ def resolve_declaration(model: Model, declaration: dict, where: str = "<model>",
             if canonical in values:
                 raise ModelFileError(located(where, f"{place}.{key}", f"{cls.name}: parameter {canonical!r} given twice"))
             p = next(p for p in effect.parameters if p.name == canonical)
-            number = _number(value)
-            if number is None:
-                raise ModelFileError(located(where, f"{place}.{key}", f"must be a finite number [{p.unit}]; got {value!r}"))
-            lo, hi = bounds[canonical]
-            if not lo * (1 - 1e-12) <= number <= hi * (1 + 1e-12):
-                raise ModelFileError(located(where, f"{place}.{key}", f"{cls.name}: {canonical} must lie in "
-                                             f"[{lo:g}, {hi:g}] {p.unit}; got {number:g}"))
-            values[canonical] = number
+            fault = p.check(value, bounds[canonical])
+            if fault:
+                within = f"{cls.name}: {canonical} " if fault.startswith("must lie") else ""
+                raise ModelFileError(located(where, f"{place}.{key}", within + fault))
+            values[canonical] = float(value)
         elif key in option_names:
             o = option_names[key]
-            if o.kind == "number":
-                number = _number(value)
-                if number is None or number <= 0:
-                    raise ModelFileError(located(where, f"{place}.{key}", f"must be a positive number [{o.unit}]; got {value!r}"))
-                options[key] = number
-            else:
-                if not isinstance(value, str):
-                    raise ModelFileError(located(where, f"{place}.{key}", f"must be text; got {value!r}"))
-                options[key] = value
+            fault = o.check(value)
+            if fault:
+                raise ModelFileError(located(where, f"{place}.{key}", fault))
+            options[key] = float(value) if o.kind == "number" else value
         else:
             known = list(aliases) + list(option_names)
-            raise ModelFileError(located(where, f"{place}.{key}", f"unknown key of effect {cls.name!r}{_nearest(key, known)}; "
+            raise ModelFileError(located(where, f"{place}.{key}", f"unknown key of effect {cls.name!r}{did_you_mean(key, known)}; "
                                          f"allowed: {', '.join(['name', 'file'] + known)}"))
     missing = [f"{p.name} [{p.unit}]" for p in effect.parameters if p.name not in values]
     if missing and require_parameters:
@@ -305,7 +265,7 @@ def effect_markdown(cls: type) -> str:
     if effect.options:
         lines += ["", "| option | unit | default | meaning |", "|---|---|---|---|"]
         for o in effect.options:
-            default = "required" if o.default is None else f"`{o.default}`"
+            default = "required" if o.required else f"`{o.default}`"
             if o.fit_bounds:
                 default += f" (diagnose may refine it within {o.fit_bounds[0]:g} – {o.fit_bounds[1]:g})"
             lines.append(f"| `{o.name}` | {o.unit or '-'} | {default} | {o.doc} |")
@@ -346,7 +306,7 @@ for _cls in BUILTIN:
     register_effect(_cls)
 
 __all__ = [
-    "EFFECTS", "BUILTIN", "Effect", "EffectContext", "EffectOption", "EffectParameter", "apply_effects",
+    "EFFECTS", "BUILTIN", "Effect", "EffectContext", "Parameter", "apply_effects",
     "declaration", "effect_markdown", "effects_markdown", "get_effect", "load_user_effects", "register_effect",
     "resolve_declaration", "ActuatorLag", "ContactCompliance", "CoulombTorque", "HubCoulombFriction",
     "HubViscousFriction", "KelvinVoigtDamping", "ParameterRecalibration", "RecalibrateEI",

@@ -8,7 +8,8 @@ import numpy as np
 
 from flexsim.errors import PluginError
 from flexsim.model.form import Channel, Model
-from flexsim.model.effects.base import Effect, EffectContext, EffectOption, EffectParameter
+from flexsim.registry import Parameter
+from flexsim.model.effects.base import Effect, EffectContext
 
 
 class ActuatorLag(Effect):
@@ -27,10 +28,10 @@ class ActuatorLag(Effect):
     name = "actuator_lag"
     title = "first-order lag of the actuator torque"
     parameters = (
-        EffectParameter("time_constant", "s", 1e-3, (1e-6, 1.0),
-                        "time constant T of T τ_a' + τ_a = τ", aliases=("T", "tau")),
+        Parameter("time_constant", "s", "time constant T of T τ_a' + τ_a = τ", 1e-3, bounds=(1e-6, 1.0),
+                  aliases=("T", "tau")),
     )
-    options = (EffectOption("input", "", "hub_torque", "the commanded input that lags", kind="text"),)
+    options = (Parameter("input", "", "the commanded input that lags", "hub_torque", kind="text"),)
     arms = ("constrained_single_link", "two_link")
     stage = 2
     signature = "response delayed and attenuated more the higher the frequency (phase lag ωT), statics unchanged"

@@ -1,10 +1,10 @@
 """The effect contract: a physical effect that turns an assembled model into another one.
 
 An effect is a class with a registry key ``name``, a ``parameters`` table of
-:class:`EffectParameter` (name, unit, default, bounds, doc: the numbers a
-fit may adjust) and an ``options`` table of :class:`EffectOption` (settings
-that are not fitted, e.g. which channel a sensor gain scales), after the
-``_parameters`` tables of SfePy's solvers. Its :meth:`Effect.apply` returns a
+:class:`flexsim.registry.Parameter` (name, unit, default, bounds, doc: the
+numbers a fit may adjust) and an ``options`` table of the same declarations
+(settings that are not fitted, e.g. which channel a sensor gain scales, kind
+``"text"``), after the ``_parameters`` tables of SfePy's solvers. Its :meth:`Effect.apply` returns a
 new :class:`flexsim.model.form.Model` (models are frozen; use
 ``dataclasses.replace``) in the form of ``flexsim.model.form``::
 
@@ -22,63 +22,13 @@ contract, so that the exact replay solves for it on those DOFs only.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any, NamedTuple
 
 import numpy as np
 
+from flexsim.errors import PluginError
+from flexsim.model.arms import ARMS
 from flexsim.model.form import Channel, Model, _dense
-
-
-class EffectParameter(NamedTuple):
-    """A fitted parameter of an effect.
-
-    Attributes
-    ----------
-    name
-        Key in model files and in diagnose's JSON (``c``, ``stiffness``).
-    unit
-        SI unit (``"s"``, ``"N m s/rad"``).
-    default
-        Value used to start a fit; None: the arm's nominal value (recalibrations).
-    bounds
-        (lo, hi), lo > 0, the physically meaningful range; a fit stays inside it
-        (in log-parameters). None: computed by :meth:`Effect.bounds` (recalibrations).
-    doc
-        Meaning, symbol, source.
-    aliases
-        Other accepted keys in model files.
-    """
-
-    name: str
-    unit: str
-    default: float | None
-    bounds: tuple[float, float] | None
-    doc: str
-    aliases: tuple[str, ...] = ()
-
-
-class EffectOption(NamedTuple):
-    """A setting of an effect that is not fitted (a channel name, a smoothing constant).
-
-    Attributes
-    ----------
-    name, unit, doc
-        As for :class:`EffectParameter` (unit "" for text).
-    default
-        Value when not given; None: required.
-    kind
-        ``"number"`` (positive finite) or ``"text"``.
-    fit_bounds
-        (lo, hi) of a number that diagnose may refine for the winning effect
-        (a nuisance setting, such as the smoothing of a friction law); None: never fitted.
-    """
-
-    name: str
-    unit: str
-    default: Any
-    doc: str
-    kind: str = "number"
-    fit_bounds: tuple[float, float] | None = None
+from flexsim.registry import Parameter
 
 
 @dataclass(frozen=True)
@@ -95,8 +45,6 @@ class EffectContext:
 
     def rebuild(self, model: Model, params: dict[str, float]) -> Model:
         """The arm of ``model`` assembled again with ``params`` on the same mesh (no effects)."""
-        from flexsim.model.arms import ARMS
-
         return ARMS[model.arm].build(dict(params), int(model.info["elements"]))
 
 
@@ -112,8 +60,10 @@ class Effect:
     name: str = ""
     #: one-line human title
     title: str = ""
-    parameters: tuple[EffectParameter, ...] = ()
-    options: tuple[EffectOption, ...] = ()
+    #: fitted parameters (number kind, with ``bounds`` or an overridden :meth:`bounds`)
+    parameters: tuple[Parameter, ...] = ()
+    #: settings that are not fitted (default ``REQUIRED``: must be given)
+    options: tuple[Parameter, ...] = ()
     #: arm kinds it applies to
     arms: tuple[str, ...] = ("constrained_single_link",)
     #: order of application: 0 recalibration (rebuild), 1 mechanics, 2 actuators, 3 sensors
@@ -137,7 +87,7 @@ class Effect:
 
     def option_values(self, options: dict) -> dict:
         """Options with their defaults filled in."""
-        out = {o.name: o.default for o in self.options}
+        out = {o.name: None if o.required else o.default for o in self.options}
         out.update(options)
         return out
 
@@ -192,8 +142,6 @@ def dof_index(model: Model, name: str, where: str = "") -> int:
     try:
         return model.dof_names.index(name)
     except ValueError:
-        from flexsim.errors import PluginError
-
         raise PluginError(f"{where}model has no coordinate {name!r}") from None
 
 

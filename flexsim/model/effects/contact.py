@@ -8,7 +8,8 @@ import numpy as np
 
 from flexsim.errors import PluginError
 from flexsim.model.form import Model
-from flexsim.model.effects.base import Effect, EffectContext, EffectParameter, dense, tip_slope_dof
+from flexsim.registry import Parameter
+from flexsim.model.effects.base import Effect, EffectContext, dense, tip_slope_dof
 
 
 class ContactCompliance(Effect):
@@ -26,7 +27,7 @@ class ContactCompliance(Effect):
     name = "contact_compliance"
     title = "compliant surface: a spring at the tip instead of a rigid pin"
     parameters = (
-        EffectParameter("stiffness", "N/m", 1e4, (1.0, 1e9), "contact stiffness k: λ = k w(ℓ)", aliases=("k",)),
+        Parameter("stiffness", "N/m", "contact stiffness k: λ = k w(ℓ)", 1e4, bounds=(1.0, 1e9), aliases=("k",)),
     )
     stage = 1
     signature = "lower natural frequencies of the modes with tip shear, and a static contact force/angle ratio off"
@@ -74,7 +75,7 @@ class TipRotaryInertia(Effect):
     name = "tip_rotary_inertia"
     title = "rotary inertia of a body at the tip"
     parameters = (
-        EffectParameter("inertia", "kg m^2", 1e-3, (1e-8, 1.0), "rotary inertia J about the tip", aliases=("J",)),
+        Parameter("inertia", "kg m^2", "rotary inertia J about the tip", 1e-3, bounds=(1e-8, 1.0), aliases=("J",)),
     )
     stage = 1
     signature = "lower natural frequencies of the modes with tip rotation (the higher ones), no static change"

@@ -7,7 +7,8 @@ from dataclasses import replace
 import numpy as np
 
 from flexsim.model.form import Channel, Model
-from flexsim.model.effects.base import Effect, EffectContext, EffectParameter, channel_rows, dense, with_info
+from flexsim.registry import Parameter
+from flexsim.model.effects.base import Effect, EffectContext, channel_rows, dense, with_info
 
 
 class KelvinVoigtDamping(Effect):
@@ -32,9 +33,8 @@ class KelvinVoigtDamping(Effect):
     name = "kelvin_voigt_damping"
     title = "Kelvin-Voigt material damping of the link"
     parameters = (
-        EffectParameter("c", "s", 1e-3, (1e-7, 0.1),
-                        "retardation time c of EI (w_xxxx + c w_xxxxt); modal damping ratio ζ_n = c ω_n / 2",
-                        aliases=("coefficient",)),
+        Parameter("c", "s", "retardation time c of EI (w_xxxx + c w_xxxxt); modal damping ratio ζ_n = c ω_n / 2",
+                  1e-3, bounds=(1e-7, 0.1), aliases=("coefficient",)),
     )
     stage = 1
     signature = "damping that grows in proportion to frequency (ζ_n = c ω_n / 2): resonant peaks too high, more so at high frequency"

@@ -8,7 +8,8 @@ from dataclasses import replace
 import numpy as np
 
 from flexsim.model.form import Model
-from flexsim.model.effects.base import Effect, EffectContext, EffectOption, EffectParameter, dense
+from flexsim.registry import Parameter
+from flexsim.model.effects.base import Effect, EffectContext, dense
 
 
 class HubViscousFriction(Effect):
@@ -23,8 +24,8 @@ class HubViscousFriction(Effect):
     name = "hub_viscous_friction"
     title = "viscous friction in the hub bearing"
     parameters = (
-        EffectParameter("b", "N m s/rad", 1e-3, (1e-7, 10.0),
-                        "viscous friction coefficient b: friction torque −b θ'", aliases=("coefficient",)),
+        Parameter("b", "N m s/rad", "viscous friction coefficient b: friction torque −b θ'", 1e-3, bounds=(1e-7, 10.0),
+                  aliases=("coefficient",)),
     )
     stage = 1
     signature = "damping of the modes with hub motion (the low ones), not growing with frequency"
@@ -96,12 +97,12 @@ class HubCoulombFriction(Effect):
     name = "hub_coulomb_friction"
     title = "Coulomb (dry) friction in the hub bearing, regularized with tanh"
     parameters = (
-        EffectParameter("torque", "N m", 1e-2, (1e-6, 2.0),
-                        "Coulomb friction torque T_c: friction torque −T_c tanh(θ'/v_s)", aliases=("T_c",)),
+        Parameter("torque", "N m", "Coulomb friction torque T_c: friction torque −T_c tanh(θ'/v_s)", 1e-2,
+                  bounds=(1e-6, 2.0), aliases=("T_c",)),
     )
     options = (
-        EffectOption("smoothing", "rad/s", 1e-4, "regularization rate v_s of tanh(θ'/v_s); refined by diagnose "
-                     "for the winning fit when that lowers the error", fit_bounds=(1e-6, 0.1)),
+        Parameter("smoothing", "rad/s", "regularization rate v_s of tanh(θ'/v_s); refined by diagnose "
+                  "for the winning fit when that lowers the error", 1e-4, fit_bounds=(1e-6, 0.1)),
     )
     stage = 1
     signature = "amplitude-dependent damping: small motions damped most, hub angle offsets after each reversal"

@@ -6,7 +6,8 @@ from dataclasses import replace
 
 from flexsim.errors import PluginError
 from flexsim.model.form import Model
-from flexsim.model.effects.base import Effect, EffectContext, EffectParameter, applied
+from flexsim.registry import Parameter
+from flexsim.model.effects.base import Effect, EffectContext, applied
 
 
 class ParameterRecalibration(Effect):
@@ -54,8 +55,8 @@ def _recalibration(parameter: str, unit: str, meaning: str, signature: str) -> t
             "name": f"parameter:{parameter}",
             "parameter": parameter,
             "title": f"recalibrated {meaning}",
-            "parameters": (EffectParameter("value", unit, None, None,
-                                           f"recalibrated {parameter} [{unit}] (nominal: the model file's value)"),),
+            "parameters": (Parameter("value", unit, f"recalibrated {parameter} [{unit}] (nominal: the model file's value)",
+                                     None),),
             "signature": signature,
         },
     )

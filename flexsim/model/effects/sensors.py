@@ -6,7 +6,8 @@ from dataclasses import replace
 
 from flexsim.errors import PluginError
 from flexsim.model.form import Model
-from flexsim.model.effects.base import Effect, EffectContext, EffectOption, EffectParameter
+from flexsim.registry import Parameter
+from flexsim.model.effects.base import Effect, EffectContext
 
 
 class SensorGain(Effect):
@@ -19,8 +20,8 @@ class SensorGain(Effect):
 
     name = "sensor_gain"
     title = "calibration gain of one sensor"
-    parameters = (EffectParameter("gain", "1", 1.0, (0.2, 5.0), "recorded = gain × true value"),)
-    options = (EffectOption("channel", "", None, "the channel the gain applies to (e.g. contact_force)", kind="text"),)
+    parameters = (Parameter("gain", "1", "recorded = gain × true value", 1.0, bounds=(0.2, 5.0)),)
+    options = (Parameter("channel", "", "the channel the gain applies to (e.g. contact_force)", kind="text"),)
     arms = ("constrained_single_link", "two_link")
     stage = 3
     signature = "one channel's residual proportional to the channel itself, the others fit"
