@@ -12,6 +12,7 @@ from flexsim.linear import modal
 from flexsim.files import modelfile
 from flexsim.simulate import driver as simulate
 from flexsim.model.arms import ARMS, two_link
+from flexsim.model.arms import link_shapes as shapes
 from flexsim.cli.app import main
 
 from conftest import MODELS
@@ -45,7 +46,7 @@ def test_hermite_momentum_coefficients_exact_for_polynomials():
     """u = x² and u = x³ lie in the clamped Hermite space: P = ρ∫u, H = ρ∫xu, ρ∫u², EI∫(u")² exact to round-off."""
     length, mass, EI = 0.7, 0.3, 2.0
     rho = mass / length
-    sh = two_link.link_shapes(length, mass, EI, 5, "hermite")
+    sh = shapes.link_shapes(length, mass, EI, 5, "hermite")
     x = sh.coordinates[1:]
     L = length
     for q, P, H, MM, KK, tip in (
@@ -60,12 +61,12 @@ def test_hermite_momentum_coefficients_exact_for_polynomials():
 def test_cantilever_modes_orthonormal():
     """∫ψ_iψ_j = ℓ δ_ij and EI∫ψ_i''ψ_j'' = K_ee by quadrature; β_1ℓ = 1.87510407 (Meirovitch, table 5.1)."""
     length, mass, EI, count = 0.5, 0.1, 1.0, 10
-    sh = two_link.link_shapes(length, mass, EI, count, "cantilever")
-    roots = two_link.cantilever_roots(count)
+    sh = shapes.link_shapes(length, mass, EI, count, "cantilever")
+    roots = shapes.cantilever_roots(count)
     assert roots[0] == pytest.approx(1.87510407, rel=1e-8)
-    x, w = two_link._gauss(length, pieces=64)
-    psi = np.array([two_link.cantilever_mode(r, length, x) for r in roots])
-    d2 = np.array([two_link.cantilever_mode(r, length, x, 2) for r in roots])
+    x, w = shapes._gauss(length, pieces=64)
+    psi = np.array([shapes.cantilever_mode(r, length, x) for r in roots])
+    d2 = np.array([shapes.cantilever_mode(r, length, x, 2) for r in roots])
     # the stable form keeps full precision up to β_10 ℓ ≈ 29.8 (cosh βℓ ≈ 4e12)
     np.testing.assert_allclose(psi * w @ psi.T / length, np.eye(count), rtol=0, atol=1e-12)
     np.testing.assert_allclose(EI * d2 * w @ d2.T, sh.K_ee, rtol=1e-10, atol=1e-9 * sh.K_ee.max())
@@ -76,9 +77,9 @@ def test_cantilever_modes_orthonormal():
 
 def test_basis_errors():
     with pytest.raises(ValueError, match="basis must be one of"):
-        two_link.link_shapes(0.5, 0.1, 1.0, 2, "chebyshev")
+        shapes.link_shapes(0.5, 0.1, 1.0, 2, "chebyshev")
     with pytest.raises(ValueError, match="elements must be 1"):
-        two_link.link_shapes(0.5, 0.1, 1.0, 2, "linear")
+        shapes.link_shapes(0.5, 0.1, 1.0, 2, "linear")
 
 
 # ----------------------------------------------------------------------------- matrices

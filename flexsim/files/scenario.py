@@ -33,7 +33,6 @@ SCHEMA: dict[str, dict[str, tuple[type, ...]]] = {
 }
 INITIAL_STATES = ("rest", "equilibrium")
 BACKENDS = ("custom", "exudyn")
-INTEGRATOR_OPTIONS = {"newmark": ("beta", "gamma"), "hht_alpha": ("spectral_radius",)}
 
 SOLVER_DEFAULTS = {"backend": "custom", "integrator": "newmark", "dt": 1e-4, "t_end": 1.0}
 
@@ -144,9 +143,13 @@ def parse(data: dict, path: str | None = None, text: str = "", overrides: dict |
         raise ScenarioError(located(where, "solver.backend", f"unknown backend {solver['backend']!r}{did_you_mean(solver['backend'], BACKENDS)}; allowed: {', '.join(BACKENDS)}"))
     if solver["integrator"] not in INTEGRATORS:
         raise ScenarioError(located(where, "solver.integrator", f"unknown integrator {solver['integrator']!r}{did_you_mean(solver['integrator'], INTEGRATORS)}; allowed: {', '.join(sorted(INTEGRATORS))}"))
-    for key in ("beta", "gamma", "spectral_radius"):
-        if key in solver and key not in INTEGRATOR_OPTIONS.get(solver["integrator"], ()):
-            raise ScenarioError(located(where, f"solver.{key}", f"is not an option of integrator {solver['integrator']!r}; its options: {', '.join(INTEGRATOR_OPTIONS[solver['integrator']]) or 'none'}"))
+    declared = {p.name: p for p in getattr(INTEGRATORS[solver["integrator"]], "parameters", ())}
+    for key in sorted({p.name for cls in INTEGRATORS.values() for p in getattr(cls, "parameters", ())}):
+        if key in solver and key not in declared:
+            raise ScenarioError(located(where, f"solver.{key}", f"is not an option of integrator {solver['integrator']!r}; its options: {', '.join(declared) or 'none'}"))
+        fault = declared[key].check(solver[key]) if key in solver else None
+        if fault:
+            raise ScenarioError(located(where, f"solver.{key}", fault))
     dt, t_end = float(solver["dt"]), float(solver["t_end"])
     if not dt > 0:
         raise ScenarioError(located(where, "solver.dt", f"must be > 0 [s]; got {dt!r}"))

@@ -37,6 +37,7 @@ import scipy.linalg as la
 
 from flexsim.errors import IntegrationError
 from flexsim.model.form import Model
+from flexsim.registry import Parameter
 from flexsim.simulate.integrators.base import InputFunction, Trajectory, register_integrator
 
 #: progress(fraction_done, t) is called about twice a second on long runs
@@ -470,6 +471,10 @@ class Newmark(NewmarkFamily):
     """
 
     name = "newmark"
+    parameters = (
+        Parameter("beta", "1", "Newmark's β (Newmark 1959; 1/4: average acceleration)", 0.25, positive=False),
+        Parameter("gamma", "1", "Newmark's γ, >= 1/2 (Newmark 1959; 1/2: no numerical damping)", 0.5),
+    )
 
     def __init__(self, model, dt, inputs, q0=None, v0=None, z0=None, t0=0.0, beta: float = 0.25, gamma: float = 0.5):
         if not (gamma >= 0.5 and beta >= 0.0):
@@ -489,6 +494,10 @@ class HHTAlpha(NewmarkFamily):
     """
 
     name = "hht_alpha"
+    parameters = (
+        Parameter("spectral_radius", "1", "high-frequency spectral radius ρ∞ (Hilber, Hughes & Taylor 1977)", 0.9,
+                  bounds=(0.5, 1.0)),
+    )
 
     def __init__(self, model, dt, inputs, q0=None, v0=None, z0=None, t0=0.0, spectral_radius: float = 0.9):
         if not (0.5 <= spectral_radius <= 1.0):
