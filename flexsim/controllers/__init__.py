@@ -22,7 +22,6 @@ from flexsim.controllers.pd import HubPD
 BUILTIN = (RootMomentInput, PassivePD, PassivePDBeamCompensator, HubPD, RigidInverseDynamics, MuTipPD)
 
 
-
 def load_user_controllers(path: str | Path) -> list[str]:
     """Import a user's Python file that registers controllers (once per file); the keys it added."""
     return CONTROLLERS.load_file(path)

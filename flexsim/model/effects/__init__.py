@@ -1,4 +1,4 @@
-"""Registry of physical effects, and their application to an assembled model.
+"""Physical effects: the built-ins, and the validation and application of their declarations to an assembled model.
 
 An effect (contract in :mod:`flexsim.model.effects.base`) is declared in a model
 file as an ``[[effects]]`` table with its ``name`` and its parameters::
@@ -19,90 +19,39 @@ file), the command line with ``--effects my_effects.py``, Python with
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Iterable
 
 from flexsim.errors import ModelFileError, PluginError, did_you_mean, located
 from flexsim.model.form import Model
-from flexsim.registry import REQUIRED, Parameter, Registry
+from flexsim.registry import Parameter
 from flexsim.model.effects.base import Effect, EffectContext, applied, with_info
+from flexsim.model.effects.registry import _LOADED_FILES, EFFECTS, get_effect, load_user_effects, register_effect  # noqa: F401
+from flexsim.model.effects.markdown import effect_markdown, effects_markdown
 
-#: registry key -> effect class
-EFFECTS = Registry("effect", base=Effect)
-#: resolved path -> keys, of the user files loaded (the registry's own record)
-_LOADED_FILES = EFFECTS._files
+# the built-ins, imported explicitly (a broken one fails at import) and in this order, the registry's:
+# the order in which diagnose tries the candidates and docs/effects.md lists them
+from flexsim.model.effects.damping import KelvinVoigtDamping
+from flexsim.model.effects.hub import CoulombTorque, HubCoulombFriction, HubViscousFriction
+from flexsim.model.effects.contact import ContactCompliance, TipRotaryInertia
+from flexsim.model.effects.actuator import ActuatorLag
+from flexsim.model.effects.sensors import SensorGain
+from flexsim.model.effects.recalibration import (ParameterRecalibration, RecalibrateEI, RecalibrateHubInertia,
+                                                 RecalibrateMassPerLength)
 
-
-def _declaration(row, kind: str) -> Parameter:
-    """A row of ``parameters`` or ``options`` as a :class:`Parameter` (plain tuples are accepted)."""
-    if isinstance(row, Parameter):
-        return row
-    if kind == "parameter":  # (name, unit, default, (lo, hi), doc[, aliases])
-        name, unit, default, bounds, doc, *aliases = row
-        return Parameter(name, unit, doc, default, bounds=bounds, aliases=tuple(aliases[0]) if aliases else ())
-    name, unit, default, doc, *rest = row  # (name, unit, default, doc[, kind, fit_bounds])
-    kind_, fit_bounds = (list(rest) + ["number", None])[:2]
-    return Parameter(name, unit, doc, REQUIRED if default is None else default, kind=kind_,
-                     fit_bounds=fit_bounds)
-
-
-def register_effect(cls: type) -> type:
-    """Class decorator: store ``cls`` in :data:`EFFECTS` under ``cls.name``; duplicates are rejected.
-
-    Raises
-    ------
-    PluginError
-        The class has no ``name``, is not an :class:`Effect`, a parameter lacks
-        unit, bounds or doc, or another class is registered under the name.
-        Parameters and options given as plain tuples ``(name, unit, default,
-        (lo, hi), doc)`` and ``(name, unit, default, doc)`` are converted to
-        :class:`flexsim.registry.Parameter`.
-    """
-    if not isinstance(cls, type) or not issubclass(cls, Effect):
-        raise PluginError(f"effect {cls!r} must be a subclass of flexsim.model.effects.Effect")
-    name = getattr(cls, "name", "")
-    try:
-        cls.parameters = tuple(_declaration(p, "parameter") for p in cls.parameters)
-        cls.options = tuple(_declaration(o, "option") for o in cls.options)
-    except (TypeError, ValueError) as exc:
-        raise PluginError(f"effect {name!r}: parameters must be (name, unit, default, (lo, hi), doc) and options "
-                          f"(name, unit, default, doc); {exc}") from None
-    for p in cls.parameters:
-        if not p.doc or p.unit is None:
-            raise PluginError(f"effect {name!r}: parameter {p.name!r} needs a unit and a doc")
-        if p.bounds is None and cls.bounds is Effect.bounds:
-            raise PluginError(f"effect {name!r}: parameter {p.name!r} has no bounds; give (lo, hi) or override bounds()")
-        if p.bounds is not None and not (0 < p.bounds[0] < p.bounds[1] < math.inf):
-            raise PluginError(f"effect {name!r}: parameter {p.name!r} bounds must be 0 < lo < hi < inf; got {p.bounds}")
-        if p.default is None and cls.defaults is Effect.defaults:
-            raise PluginError(f"effect {name!r}: parameter {p.name!r} has no default; give one or override defaults()")
-    return EFFECTS.register(cls)
-
-
-def get_effect(key) -> type:
-    """An effect class by registry key, or the class itself (``Registry.lookup``)."""
-    if isinstance(key, type) and not issubclass(key, Effect):
-        raise PluginError(f"effect must be one of {sorted(EFFECTS)} or an Effect subclass; got {key!r}")
-    return EFFECTS.lookup(key)
-
-
-def load_user_effects(path: str | Path) -> list[str]:
-    """Import a user's Python file (anywhere, e.g. outside flexsim/) that registers effects.
-
-    The file is imported once per resolved path (``Registry.load_file``).
-
-    Returns
-    -------
-    list[str]
-        Registry keys the file added.
-
-    Raises
-    ------
-    PluginError
-        The file is missing, or importing it failed (the message gives the exception on one line).
-    """
-    return EFFECTS.load_file(path)
+#: the built-in effects, in registry order
+BUILTIN = (
+    KelvinVoigtDamping,
+    HubViscousFriction,
+    HubCoulombFriction,
+    ContactCompliance,
+    TipRotaryInertia,
+    ActuatorLag,
+    SensorGain,
+    RecalibrateHubInertia,
+    RecalibrateEI,
+    RecalibrateMassPerLength,
+)
 
 
 # --------------------------------------------------------------------------- declarations
@@ -238,72 +187,6 @@ def declaration(name: str, parameters: dict, options: dict | None = None) -> dic
     """An ``[[effects]]`` table as a dict: ``{"name": name, **parameters, **options}``."""
     return {"name": name, **dict(parameters), **dict(options or {})}
 
-
-# --------------------------------------------------------------------------- documentation
-
-
-def _fmt(x) -> str:
-    return "nominal" if x is None else f"{x:g}"
-
-
-def effect_markdown(cls: type) -> str:
-    """Markdown section of one effect, generated from its class (physics, parameters, options)."""
-    effect = cls()
-    lines = [f"### `{cls.name}`: {cls.title}", ""]
-    doc = (cls.__doc__ or "").strip()
-    lines += [" ".join(part.split()) for part in doc.split("\n\n")]
-    lines = [lines[0], ""] + [p + "\n" for p in lines[2:]]
-    lines += ["| parameter | unit | default | bounds | meaning |", "|---|---|---|---|---|"]
-    for p in effect.parameters:
-        if p.bounds is None:
-            lo, hi = getattr(cls, "relative_bounds", (None, None))
-            bounds = f"{lo:g} – {hi:g} × nominal" if lo else "computed"
-        else:
-            bounds = f"{p.bounds[0]:g} – {p.bounds[1]:g}"
-        alias = f" (also `{'`, `'.join(p.aliases)}`)" if p.aliases else ""
-        lines.append(f"| `{p.name}`{alias} | {p.unit} | {_fmt(p.default)} | {bounds} | {p.doc} |")
-    if effect.options:
-        lines += ["", "| option | unit | default | meaning |", "|---|---|---|---|"]
-        for o in effect.options:
-            default = "required" if o.required else f"`{o.default}`"
-            if o.fit_bounds:
-                default += f" (diagnose may refine it within {o.fit_bounds[0]:g} – {o.fit_bounds[1]:g})"
-            lines.append(f"| `{o.name}` | {o.unit or '-'} | {default} | {o.doc} |")
-    lines += ["", f"Applies to: {', '.join(f'`{a}`' for a in effect.arms)}. Stage {effect.stage} "
-              f"({['recalibration', 'mechanics', 'actuators', 'sensors'][effect.stage] if 0 <= effect.stage <= 3 else 'custom'}). "
-              f"Residual signature: {cls.signature}.", ""]
-    return "\n".join(lines)
-
-
-def effects_markdown(names: Iterable[str] | None = None) -> str:
-    """The generated reference of docs/effects.md (built-ins, in registry order)."""
-    names = list(EFFECTS) if names is None else list(names)
-    return "\n".join(effect_markdown(EFFECTS[name]) for name in names)
-
-
-# --------------------------------------------------------------------------- built-ins
-
-from flexsim.model.effects.actuator import ActuatorLag  # noqa: E402
-from flexsim.model.effects.contact import ContactCompliance, TipRotaryInertia  # noqa: E402
-from flexsim.model.effects.damping import KelvinVoigtDamping  # noqa: E402
-from flexsim.model.effects.hub import CoulombTorque, HubCoulombFriction, HubViscousFriction  # noqa: E402
-from flexsim.model.effects.recalibration import ParameterRecalibration, RecalibrateEI, RecalibrateHubInertia, RecalibrateMassPerLength
-from flexsim.model.effects.sensors import SensorGain  # noqa: E402
-
-BUILTIN = (
-    KelvinVoigtDamping,
-    HubViscousFriction,
-    HubCoulombFriction,
-    ContactCompliance,
-    TipRotaryInertia,
-    ActuatorLag,
-    SensorGain,
-    RecalibrateHubInertia,
-    RecalibrateEI,
-    RecalibrateMassPerLength,
-)
-for _cls in BUILTIN:
-    register_effect(_cls)
 
 __all__ = [
     "EFFECTS", "BUILTIN", "Effect", "EffectContext", "Parameter", "apply_effects",

@@ -9,9 +9,11 @@ import numpy as np
 from flexsim.errors import PluginError
 from flexsim.model.form import Channel, Model
 from flexsim.registry import Parameter
+from flexsim.model.effects.registry import register_effect
 from flexsim.model.effects.base import Effect, EffectContext
 
 
+@register_effect
 class ActuatorLag(Effect):
     """First-order lag T τ_a' + τ_a = τ between the commanded torque τ (the file's input) and the applied τ_a.
 

@@ -9,9 +9,11 @@ import numpy as np
 from flexsim.errors import PluginError
 from flexsim.model.form import Model
 from flexsim.registry import Parameter
+from flexsim.model.effects.registry import register_effect
 from flexsim.model.effects.base import Effect, EffectContext, dense, tip_slope_dof
 
 
+@register_effect
 class ContactCompliance(Effect):
     """The surface as a linear spring of stiffness k at the tip instead of a rigid pin.
 
@@ -63,6 +65,7 @@ class ContactCompliance(Effect):
         return replace(model, **changes)
 
 
+@register_effect
 class TipRotaryInertia(Effect):
     """A rigid body at the tip with rotary inertia J about the tip (e.g. a contact probe).
 

@@ -8,9 +8,11 @@ import numpy as np
 
 from flexsim.model.form import Channel, Model
 from flexsim.registry import Parameter
+from flexsim.model.effects.registry import register_effect
 from flexsim.model.effects.base import Effect, EffectContext, channel_rows, dense, with_info
 
 
+@register_effect
 class KelvinVoigtDamping(Effect):
     """Kelvin-Voigt (strain-rate) damping of the Euler-Bernoulli link.
 

@@ -9,9 +9,11 @@ import numpy as np
 
 from flexsim.model.form import Model
 from flexsim.registry import Parameter
+from flexsim.model.effects.registry import register_effect
 from flexsim.model.effects.base import Effect, EffectContext, dense
 
 
+@register_effect
 class HubViscousFriction(Effect):
     """Viscous friction torque −b θ' in the hub bearing.
 
@@ -79,6 +81,7 @@ class CoulombTorque:
         return f, None, dv
 
 
+@register_effect
 class HubCoulombFriction(Effect):
     """Coulomb (dry) friction torque in the hub bearing, smoothly regularized.
 

@@ -7,6 +7,7 @@ from dataclasses import replace
 from flexsim.errors import PluginError
 from flexsim.model.form import Model
 from flexsim.registry import Parameter
+from flexsim.model.effects.registry import register_effect
 from flexsim.model.effects.base import Effect, EffectContext, applied
 
 
@@ -46,7 +47,7 @@ class ParameterRecalibration(Effect):
 
 def _recalibration(parameter: str, unit: str, meaning: str, signature: str) -> type:
     doc = (f"Recalibrated {meaning} ``{parameter}`` [{unit}].\n\n" + ParameterRecalibration.__doc__)
-    return type(
+    return register_effect(type(
         "Recalibrate_" + parameter.replace(".", "_"),
         (ParameterRecalibration,),
         {
@@ -59,7 +60,7 @@ def _recalibration(parameter: str, unit: str, meaning: str, signature: str) -> t
                                      None),),
             "signature": signature,
         },
-    )
+    ))
 
 
 RecalibrateHubInertia = _recalibration(

@@ -7,9 +7,11 @@ from dataclasses import replace
 from flexsim.errors import PluginError
 from flexsim.model.form import Model
 from flexsim.registry import Parameter
+from flexsim.model.effects.registry import register_effect
 from flexsim.model.effects.base import Effect, EffectContext
 
 
+@register_effect
 class SensorGain(Effect):
     """The recorded value of one channel is gain × its true value (a calibration error).
 
