@@ -22,7 +22,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 GOLDEN = REPO / "tests" / "golden"
-SHARED = REPO.parent / "shared" / "data"
+SHARED = next((p / "data" for p in (REPO.parent / "shared", REPO.parents[1] / "shared") if (p / "data").is_dir()),
+              REPO.parent / "shared" / "data")
 RTOL, ATOL = 1e-6, 1e-12
 #: keys whose values depend on the machine, the clock or the working directory
 VOLATILE = {"measurement", "model_path", "wall_time", "elapsed", "path", "seconds", "created"}
