@@ -16,13 +16,15 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 import flexsim.controllers.damaren1998  # noqa: F401  (registers the controllers)
-from flexsim.files import scenario
 from flexsim.backends import exudyn as fx
+from flexsim.files import scenario
+from flexsim.simulate import runner
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "scenarios" / "damaren1998_mu_tip_pd.toml"
@@ -31,7 +33,9 @@ SCENARIO = REPO / "scenarios" / "damaren1998_mu_tip_pd.toml"
 def run(elements: int, beam: str, coupling: str, dt: float) -> dict:
     sc = scenario.load(SCENARIO, {"mesh.elements": elements, "solver.dt": dt})
     wall0 = time.perf_counter()
-    result = fx.run_scenario(sc, options=fx.ExudynOptions(beam=beam, coupling=coupling))
+    resolved = runner.resolve(sc)
+    resolved = replace(resolved, backend_options=replace(resolved.backend_options, beam=beam, coupling=coupling))
+    result = runner.execute(resolved)
     wall = time.perf_counter() - wall0
     stats = result.metadata["stats"]
     error = np.hypot(result.channels["tip_x"][-1] - result.channels["tip_x_reference"][-1],

@@ -1,4 +1,4 @@
-"""The result of a simulation run: time, named output channels, provenance."""
+"""The one time response of flexsim, for simulated runs and replays alike: time, named channels, provenance."""
 
 from __future__ import annotations
 
@@ -52,6 +52,10 @@ class Result:
         Provenance: scenario text, solver settings, flexsim version, wall time, ...
     fields
         Optional field data (e.g. nodal deflections), name -> array shape (n, m).
+    states
+        Optional coordinates of the integrator at the sample times: ``q``, ``v``
+        (shape (n, n_dof)), ``mu`` (multipliers), ``z`` (first-order states).
+        Integrator counters (steps, factorizations, ...) are in ``metadata["stats"]``.
     """
 
     time: np.ndarray
@@ -63,6 +67,7 @@ class Result:
     message: str = ""
     metadata: dict = field(default_factory=dict)
     fields: dict[str, np.ndarray] = field(default_factory=dict)
+    states: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.time = np.asarray(self.time, dtype=float)

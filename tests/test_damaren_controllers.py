@@ -12,6 +12,7 @@ from flexsim.files import modelfile, scenario
 from flexsim.model.arms import two_link
 from flexsim.controllers import CONTROLLERS, get_controller
 from flexsim.controllers import damaren1998 as dm
+from flexsim.simulate import runner
 
 from conftest import MODELS, SCENARIOS
 
@@ -201,7 +202,7 @@ def test_mu_tip_pd_tracks_better_than_feedforward_at_10_s(params, feedforward_ru
 @pytest.mark.parametrize("name", ["damaren1998_feedforward", "damaren1998_mu_tip_pd"])
 def test_damaren_scenarios_run_shortened_on_exudyn(name):
     sc = scenario.load(SCENARIOS / f"{name}.toml", {"solver.t_end": 0.05})
-    result = fx.run_scenario(sc)
+    result = runner.run(sc)
     assert result.success, result.message
     for channel in ("joint_torque_1", "joint_torque_2", "tip_x", "tip_y", "tip_x_reference", "joint_rate_2"):
         assert channel in result.channels

@@ -50,7 +50,7 @@ def test_missing_exudyn_is_named_on_first_use(monkeypatch):
             raise ImportError("No module named 'exudyn'")
         return real_import(name, *args, **kwargs)
 
-    monkeypatch.setattr(fx, "_EXU", None)
+    monkeypatch.setattr(fx.dependency, "_EXU", None)
     monkeypatch.setattr(builtins, "__import__", no_exudyn)
     with pytest.raises(fx.ExudynUnavailable, match=r"needs the Python package exudyn==1\.13\.6.*pip install exudyn==1\.13\.6"):
         fx.build("constrained_single_link", {}, 2)
@@ -106,9 +106,9 @@ def test_contact_force_and_root_moment_signs_from_a_static_case(liu):
     """
     tau = 0.009  # small: the geometric nonlinearity changes λ by 1e-5 relative
     arm = fx.build("constrained_single_link", liu.params, 4)
-    s = fx._settings(arm.exu, arm.options, "hht_alpha", {}, 1e-3, 1e-3)
+    s = fx.settings(arm.exu, arm.options, "hht_alpha", {}, 1e-3, 1e-3)
     arm.apply({"hub_torque": tau})
-    fx._solve_static(arm, s)
+    fx.solve_static(arm, s)
     static = arm.measure()
     raw = arm.mbs.GetObjectOutput(arm.contact, arm.exu.OutputVariableType.Force)
     result = fx.simulate(arm, {"hub_torque": lambda t: tau}, 0.01, 1e-3, initial={"hub_torque": tau})

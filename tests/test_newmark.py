@@ -35,7 +35,7 @@ def test_average_acceleration_conserves_energy_to_round_off():
     model = oscillator()
     solver = Newmark(model, 0.013, zero, q0=np.array([0.1]), v0=np.array([0.3]))
     traj = solver.run(0.013 * 2000)
-    x, v = traj.outputs["x"], traj.outputs["xdot"]
+    x, v = traj.channels["x"], traj.channels["xdot"]
     energy = 0.5 * 1.5 * v**2 + 0.5 * 1.5 * (2 * np.pi) ** 2 * x**2
     np.testing.assert_allclose(energy, energy[0], rtol=1e-12, atol=0)
 
@@ -56,7 +56,7 @@ def test_second_order_convergence_on_a_forced_oscillator(cls, opts):
     errs = []
     for h in steps:
         traj = cls(model, h, force, **opts).run(T)
-        errs.append(abs(traj.outputs["x"][-1] - exact))
+        errs.append(abs(traj.channels["x"][-1] - exact))
     slope = np.polyfit(np.log(steps), np.log(errs), 1)[0]
     assert abs(slope - cls.order) < 0.1, f"observed order {slope:.3f}, expected {cls.order}"
 
@@ -72,13 +72,13 @@ def test_constraint_reaction_and_position_level_enforcement():
     traj = Newmark(model, 0.01, force).run(1.0, keep_states=True)
     np.testing.assert_allclose(traj.states["q"][:, 1], 0.0, rtol=0, atol=1e-15)
     # generalized force on the pinned coordinate: 0.5 + G^T mu = 0
-    np.testing.assert_allclose(traj.outputs["reaction"], -0.5, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(traj.channels["reaction"], -0.5, rtol=1e-12, atol=0)
 
 
 def test_hht_dissipates_high_frequencies():
     model = oscillator(omega=1000.0)
     traj = HHTAlpha(model, 0.01, zero, q0=np.array([1.0]), spectral_radius=0.5).run(1.0)
-    assert abs(traj.outputs["x"][-1]) < 1e-6
+    assert abs(traj.channels["x"][-1]) < 1e-6
 
 
 def test_unstable_explicit_step_is_rejected_with_a_clear_message():
@@ -119,4 +119,4 @@ def test_nonlinear_force_newton_matches_linear_equivalent():
     lin = Model(**{**base.__dict__, "K": base.K + k2})
     a = Newmark(nonlin, 0.01, zero, q0=np.array([0.2])).run(1.0)
     b = Newmark(lin, 0.01, zero, q0=np.array([0.2])).run(1.0)
-    np.testing.assert_allclose(a.outputs["x"], b.outputs["x"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.channels["x"], b.channels["x"], rtol=0, atol=1e-12)

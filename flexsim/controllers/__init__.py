@@ -96,12 +96,22 @@ def references_of(table: dict, where: str, base: Path) -> tuple[str, ...]:
     return tuple(cls.references)
 
 
+def resolve_controller(table: dict, where: str, base: Path) -> Controller:
+    """The controller of a scenario's ``[controller]`` table, its parameters checked by their declarations."""
+    cls, params = _resolve(table, where, base)
+    return cls(params)
+
+
 def close_loop(model, table: dict, signals: dict, scenario) -> tuple:
     """Close the loop of a scenario: (closed model, signals, info)."""
     where = scenario.path or scenario.name
     base = Path(scenario.path).parent if scenario.path else Path(".")
-    cls, params = _resolve(table, where, base)
-    ctrl = cls(params)
+    return close(model, resolve_controller(table, where, base), signals)
+
+
+def close(model, ctrl: Controller, signals: dict) -> tuple:
+    """Close the loop of ``model`` with the controller ``ctrl``: (closed model, signals, info)."""
+    cls, params = type(ctrl), ctrl.params
     from flexsim.controllers.liu2016 import warn
 
     warn(ctrl.warnings(model, signals))
@@ -119,5 +129,5 @@ def close_loop(model, table: dict, signals: dict, scenario) -> tuple:
     return closed, sig, {"name": cls.name, "parameters": params, "states": states}
 
 
-__all__ = ["CONTROLLERS", "Controller", "LinearRealization", "close_loop", "close_loop_linear", "get_controller",
-           "register_controller", "load_user_controllers"]
+__all__ = ["CONTROLLERS", "Controller", "LinearRealization", "close", "close_loop", "close_loop_linear", "get_controller",
+           "register_controller", "load_user_controllers", "resolve_controller"]

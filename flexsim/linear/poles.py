@@ -4,23 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexsim.files import modelfile, scenario as scenario_mod
-from flexsim.linear import statespace
 from flexsim.errors import FlexsimError
+from flexsim.exact import closed_loop_poles
+from flexsim.files import scenario as scenario_mod
+from flexsim.linear import statespace
+from flexsim.model.arms.constrained_single_link import exact_parameters
+from flexsim.simulate.runner import resolve
 
 #: controllers whose loop has the exact solution of Liu (2016), sec. 7
 LIU_CONTROLLERS = ("passive_pd", "passive_pd_modal")
 
 
 def closed_loop(sc: scenario_mod.Scenario):
-    """(closed-loop model, signals, controller info) of a scenario."""
-    model = modelfile.build(sc.model)
-    signals = scenario_mod.signals(sc)
-    if not sc.controller:
-        return model, signals, {}
-    from flexsim.controllers import close_loop
-
-    return close_loop(model, sc.controller, signals, sc)
+    """(closed-loop model, signals, controller info) of a scenario, as the runner resolves it."""
+    rs = resolve(sc)
+    return rs.model, rs.signals, rs.controller_info
 
 
 def sort_poles(p: np.ndarray) -> np.ndarray:
@@ -65,9 +63,6 @@ def exact_loop_poles(sc: scenario_mod.Scenario, count: int = 20):
         return None
     if sc.controller.get("name") not in LIU_CONTROLLERS:
         return None
-    from flexsim.model.arms.constrained_single_link import exact_parameters
-    from flexsim.exact import closed_loop_poles
-
     c = sc.controller
     upper = closed_loop_poles(exact_parameters(sc.model.params), c.get("k", 0.7), c["kp"], c["kd"], count)
     both = np.concatenate([upper, np.conj(upper[upper.imag > 0])])

@@ -70,7 +70,8 @@ def simulate(
     channels
         Channels to output (all when None).
     keep_states
-        Also return the coordinates q, v (as ``Result.fields``).
+        Also return the coordinates q, v, mu, z (``Result.states``, and as ``Result.fields`` ``state.q``, ...)
+        and the field outputs of the model (deflections at the nodes).
     progress
         Callback(fraction, t).
 
@@ -82,29 +83,19 @@ def simulate(
     r = input_function(model, signals)
     wall0 = _time.perf_counter()
     solver = cls(model, dt, r, q0=q0, v0=v0, z0=z0, **dict(options or {}))
-    traj = solver.run(t_end, output_every=output_every, channels=channels, keep_states=keep_states, progress=progress)
+    result = solver.run(t_end, output_every=output_every, channels=channels, keep_states=keep_states,
+                        progress=progress)
     wall = _time.perf_counter() - wall0
-    fields = {}
     if keep_states:
-        fields = {f"state.{k}": v for k, v in traj.states.items()}
+        # the archive keeps the coordinates as fields ``state.q``, ... beside the deflections
+        result.fields = {f"state.{k}": v for k, v in result.states.items()}
         for name, matrix in model.info.get("field_matrices", {}).items():
-            fields[name] = traj.states["q"] @ matrix.T
-    units = {name: model.channels[name].unit for name in traj.outputs}
-    roles = {name: ("input" if name in model.inputs else "output") for name in traj.outputs}
-    return Result(
-        time=traj.time,
-        channels=dict(traj.outputs),
-        units=units,
-        roles=roles,
-        params=dict(model.params),
-        success=traj.success,
-        message=traj.message,
-        metadata={
-            "flexsim_version": __version__,
-            "solver": {"backend": "custom", "integrator": cls.name, "dt": dt, "t_end": t_end, **dict(options or {}),
-                       "elements": model.info.get("elements"), "output_every": output_every},
-            "stats": traj.stats,
-            "wall_time": wall,
-        },
-        fields=fields,
-    )
+            result.fields[name] = result.states["q"] @ matrix.T
+    result.metadata = {
+        "flexsim_version": __version__,
+        "solver": {"backend": "custom", "integrator": cls.name, "dt": dt, "t_end": t_end, **dict(options or {}),
+                   "elements": model.info.get("elements"), "output_every": output_every},
+        "stats": result.metadata["stats"],
+        "wall_time": wall,
+    }
+    return result

@@ -51,6 +51,7 @@ import scipy.linalg as la
 
 from flexsim.errors import FlexsimError, IntegrationError
 from flexsim.model.form import Model
+from flexsim.simulate import initial
 
 #: block length of the linear recurrence (samples); any value gives the same result
 BLOCK = 64
@@ -561,12 +562,8 @@ def initial_state(model: Model, ss: StateSpace, kind: str, r0: np.ndarray) -> np
     """x_0 for ``initial_state`` ``"rest"`` (zero) or ``"equilibrium"`` (static under r_0)."""
     if kind == "rest":
         return np.zeros(ss.nx)
-    if kind == "equilibrium":
-        from flexsim.linear.statics import static_state
-
-        q, _, z = static_state(model, r0)
-        return ss.state(q, np.zeros_like(q), z)
-    raise FlexsimError(f"initial_state must be 'rest' or 'equilibrium'; got {kind!r}")
+    x0 = initial.initial_state(model, {"state": kind}, "initial_state", r=r0)
+    return ss.state(x0.q, x0.v, x0.z)
 
 
 def simulate_outputs(

@@ -1,126 +1,185 @@
-"""Run a scenario: model, controller, initial state, solver -> :class:`Result` with provenance."""
+"""Run a scenario: resolve it once into a plain value, then step it (custom integrator or a backend) -> Result.
+
+The one driver chain::
+
+    Scenario --resolve--> ResolvedScenario --execute--> Result (+ provenance)
+
+:func:`resolve` builds the model with its effects, the input signals, the
+controller (its parameters checked once, by their declarations) closed into the
+model for the custom integrator or handed as an object to a backend, the
+initial state and the solver settings. :func:`execute` runs that value with
+:func:`flexsim.simulate.driver.simulate` or hands it to the exudyn backend.
+:mod:`flexsim.linear.poles` reads the closed loop of the same value.
+"""
 
 from __future__ import annotations
 
 import time as _time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
 from flexsim import __version__
-from flexsim.files import modelfile, scenario as scenario_mod
+from flexsim.backends import exudyn as exudyn_backend
+from flexsim.controllers import close, resolve_controller
+from flexsim.controllers.base import Controller
 from flexsim.errors import ScenarioError, located
+from flexsim.files import modelfile, scenario as scenario_mod
 from flexsim.model.form import Model
 from flexsim.result import Result
-from flexsim.simulate.driver import simulate
-from flexsim.linear.statics import static_outputs, static_state
+from flexsim.simulate.driver import input_function, simulate
+from flexsim.simulate.initial import InitialState, initial_state
+
+#: integrator options a scenario's ``[solver]`` table may carry
+INTEGRATOR_OPTIONS = ("beta", "gamma", "spectral_radius")
 
 
-def initial_state(model: Model, sc: scenario_mod.Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(q0, v0, z0) of a scenario's ``[initial]`` table.
+@dataclass(frozen=True)
+class ResolvedScenario:
+    """Everything a run needs, resolved from a scenario: no files, no tables left to interpret.
 
-    ``state = "rest"``: everything zero. ``state = "equilibrium"``: the static
-    state under the constant hub torque that gives ``contact_force`` [N]
-    (or under ``hub_torque`` [N m]). ``perturbation`` adds offsets to
-    coordinates read by single channels, e.g. ``{hub_angle = -0.1}`` [rad].
+    Change with :func:`dataclasses.replace` (e.g. ``backend_options`` of a benchmark).
+
+    Attributes
+    ----------
+    arm, params, elements
+        Arm kind, its physical parameters by dotted name [SI] and beam elements per link.
+    plant
+        The arm's model with its effects (open loop).
+    model
+        What the custom integrator steps: the plant with the controller closed into it
+        (the plant itself when open loop or on another backend).
+    signals
+        Input or reference name -> signal r(t), for the inputs of ``model`` (custom) or the plant and
+        the controller's references (backend).
+    controller
+        The controller object (None: open loop); closed into ``model`` on the custom backend.
+    controller_info
+        ``name``, ``parameters`` and ``states`` of the controller (custom backend).
+    initial
+        The initial state (coordinates of ``model``; the equilibrium's inputs and targets).
+    backend, integrator, dt, t_end, integrator_options
+        Solver settings [s].
+    backend_options
+        Settings of the backend (:class:`flexsim.backends.exudyn.ExudynOptions`), None on the custom one.
+    output_every, channels, keep_states
+        Outputs: every k-th step, the channels (all when None), the coordinates and fields.
+    provenance
+        Scenario and model texts, names and paths for the Result's metadata.
+    solver
+        The scenario's ``[solver]`` table, as recorded in the metadata.
+    """
+
+    arm: str
+    params: dict
+    elements: int
+    plant: Model
+    model: Model
+    signals: dict
+    controller: Controller | None
+    controller_info: dict
+    initial: InitialState
+    backend: str
+    integrator: str
+    dt: float
+    t_end: float
+    integrator_options: dict
+    backend_options: object | None
+    output_every: int
+    channels: tuple[str, ...] | None
+    keep_states: bool
+    provenance: dict = field(default_factory=dict)
+    solver: dict = field(default_factory=dict)
+
+
+def resolve(sc: scenario_mod.Scenario) -> ResolvedScenario:
+    """Resolve a scenario once: model, signals, controller, initial state, solver settings.
+
+    Raises
+    ------
+    ScenarioError
+        A controller or initial state the scenario's backend cannot run.
+    PluginError
+        The custom backend gets a controller without a linear realization.
     """
     where = sc.path or sc.name
-    init = sc.initial
-    n2, n1 = model.n2, model.n1
-    q0, v0, z0 = np.zeros(n2), np.zeros(n2), np.zeros(n1)
-    if init.get("state", "rest") == "equilibrium":
-        j = model.input_index(model.inputs[0])
-        unit = np.zeros(model.nr)
-        unit[j] = 1.0
-        if "hub_torque" in init:
-            r = unit * float(init["hub_torque"])
-        else:
-            per_unit = static_outputs(model, unit).get("contact_force")
-            if not per_unit:
-                raise ScenarioError(located(where, "initial.contact_force", "this model has no contact force; use hub_torque"))
-            r = unit * float(init["contact_force"]) / per_unit
-        q0, _, z0 = static_state(model, r)
-    for channel, offset in init.get("perturbation", {}).items():
-        ch = model.channels.get(channel)
-        if ch is None or ch.q is None or np.count_nonzero(ch.q) != 1:
-            allowed = [n for n, c in model.channels.items() if c.q is not None and np.count_nonzero(c.q) == 1]
-            raise ScenarioError(located(where, f"initial.perturbation.{channel}", f"must be a coordinate channel; allowed: {', '.join(allowed)}"))
-        if not isinstance(offset, (int, float)) or isinstance(offset, bool):
-            raise ScenarioError(located(where, f"initial.perturbation.{channel}", f"must be a number; got {offset!r}"))
-        i = int(np.flatnonzero(ch.q)[0])
-        delta = float(offset) / ch.q[i]
-        if init.get("perturbation_shape", "static") == "static":
-            q0 = q0 + _static_shape(model, i, delta)
-        else:
-            q0[i] += delta
-    return q0, v0, z0
+    base = Path(sc.path).parent if sc.path else Path(".")
+    solver = sc.solver
+    backend = solver["backend"]
+    if backend == "exudyn" and sc.model.effects:
+        names = [e.get("name") for e in sc.model.effects]
+        raise ScenarioError(located(where, "model", f"effects {names} of the model file are not modelled by the exudyn "
+                                    "backend; run with solver.backend = \"custom\" or remove them"))
+    plant = modelfile.build(sc.model)
+    signals = scenario_mod.signals(sc)
+    controller = resolve_controller(sc.controller, where, base) if sc.controller else None
+    model, info, backend_options = plant, {}, None
+    if backend == "custom":
+        if controller is not None:
+            model, signals, info = close(plant, controller, signals)
+        initial = initial_state(model, sc.initial, where)
+        initializer = model.info.get("controller_initializer")
+        if initializer is not None:
+            r0 = input_function(model, signals)(np.array([0.0]))[0]
+            initial = replace(initial, z=initializer(model, initial.q, initial.v, initial.z, r0))
+    else:
+        # the backend reaches the equilibrium with its own statics; a perturbation is its configuration
+        table = {k: v for k, v in sc.initial.items() if k not in ("perturbation", "perturbation_shape")}
+        initial = initial_state(plant, table, where, coordinates=False)
+        backend_options = exudyn_backend.options_for(sc.model.arm, sc.initial.get("perturbation", {}), where)
+    return ResolvedScenario(
+        arm=sc.model.arm, params=dict(sc.model.params), elements=int(sc.model.elements), plant=plant, model=model, signals=signals, controller=controller, controller_info=info, initial=initial,
+        backend=backend, integrator=solver["integrator"], dt=float(solver["dt"]), t_end=float(solver["t_end"]),
+        integrator_options={k: solver[k] for k in INTEGRATOR_OPTIONS if k in solver},
+        backend_options=backend_options, output_every=int(sc.outputs.get("every", 1)),
+        channels=sc.outputs.get("channels"), keep_states=bool(sc.outputs.get("fields", False)),
+        provenance={
+            "name": sc.name,
+            "arm": sc.model.arm,
+            "scenario_path": sc.path or "",
+            "scenario_text": sc.text,
+            "scenario_overrides": dict(sc.overrides),
+            "model_path": sc.model.path or "",
+            "model_text": sc.model.text,
+            "model_effects": list(sc.model.effects),
+        },
+        solver=dict(solver),
+    )
 
 
-def _static_shape(model: Model, i: int, delta: float) -> np.ndarray:
-    """Change of q when coordinate i moves by ``delta`` and the others relax statically.
-
-    Minimizes the strain energy under the position constraints: K d + G^T mu + e_i nu = 0,
-    G d = 0, d_i = delta. The link thus keeps a deflection that fits the pinned tip (a
-    perturbation of the hub angle alone would put a kink into the first element, whose
-    forces grow without bound as the mesh is refined).
-    """
-    import scipy.linalg as la
-
-    n2, mp = model.n2, model.m_pos
-    K, G = model.block("K"), model.block("G")
-    e = np.zeros((1, n2))
-    e[0, i] = 1.0
-    A = np.block([[K, G.T, e.T], [G, np.zeros((mp, mp + 1))], [e, np.zeros((1, mp + 1))]])
-    rhs = np.zeros(n2 + mp + 1)
-    rhs[-1] = delta
-    return la.solve(A, rhs)[:n2]
+def execute(rs: ResolvedScenario, progress=None) -> Result:
+    """Run a resolved scenario on its backend; the Result's metadata says how it was obtained."""
+    if rs.backend == "custom":
+        x0 = rs.initial
+        result = simulate(
+            rs.model, rs.signals, rs.t_end, rs.dt, integrator=rs.integrator, options=rs.integrator_options,
+            q0=x0.q, v0=x0.v, z0=x0.z, output_every=rs.output_every, channels=rs.channels,
+            keep_states=rs.keep_states, progress=progress,
+        )
+        controller_info = rs.controller_info
+    else:
+        arm = exudyn_backend.build(rs.arm, rs.params, rs.elements, rs.backend_options)
+        equilibrium = {**rs.initial.inputs, **rs.initial.targets} if rs.initial.state == "equilibrium" else None
+        result = exudyn_backend.simulate(
+            arm, rs.signals, rs.t_end, rs.dt, controller=rs.controller, plant_model=rs.plant,
+            integrator=rs.integrator, integrator_options=rs.integrator_options, output_every=rs.output_every,
+            channels=rs.channels, keep_states=rs.keep_states, progress=progress, initial=equilibrium,
+        )
+        controller_info = result.metadata.get("controller", {})
+    result.metadata.update(rs.provenance)
+    result.metadata.update({"controller": controller_info, "initial_state": rs.initial.state,
+                            "flexsim_version": __version__})
+    result.metadata.setdefault("solver", {}).update(rs.solver)
+    if "field_coordinates" in rs.model.info and rs.keep_states:
+        result.metadata["field_coordinates"] = {k: np.asarray(v).tolist()
+                                                for k, v in rs.model.info["field_coordinates"].items()}
+    return result
 
 
 def run(sc: scenario_mod.Scenario, progress=None) -> Result:
     """Simulate a scenario and return its Result, provenance in ``metadata``."""
     wall0 = _time.perf_counter()
-    model = modelfile.build(sc.model)
-    signals = scenario_mod.signals(sc)
-    controller_info = {}
-    solver = sc.solver
-    if sc.controller and solver["backend"] == "custom":
-        from flexsim.controllers import close_loop
-
-        model, signals, controller_info = close_loop(model, sc.controller, signals, sc)
-    if solver["backend"] != "custom":
-        from flexsim.backends.exudyn import run_scenario
-
-        result = run_scenario(sc, progress=progress)
-        controller_info = result.metadata.get("controller", {})
-    else:
-        q0, v0, z0 = initial_state(model, sc)
-        init = model.info.get("controller_initializer")
-        if init is not None:
-            from flexsim.simulate.driver import input_function
-
-            z0 = init(model, q0, v0, z0, input_function(model, signals)(np.array([0.0]))[0])
-        options = {k: solver[k] for k in ("beta", "gamma", "spectral_radius") if k in solver}
-        result = simulate(
-            model, signals, float(solver["t_end"]), float(solver["dt"]), integrator=solver["integrator"],
-            options=options, q0=q0, v0=v0, z0=z0, output_every=int(sc.outputs.get("every", 1)),
-            channels=sc.outputs.get("channels"), keep_states=bool(sc.outputs.get("fields", False)), progress=progress,
-        )
-    result.metadata.update(
-        {
-            "name": sc.name,
-            "arm": sc.model.arm,
-            "scenario_path": sc.path or "",
-            "scenario_text": sc.text,
-            "scenario_overrides": {k: v for k, v in sc.overrides.items()},
-            "model_path": sc.model.path or "",
-            "model_text": sc.model.text,
-            "model_effects": list(sc.model.effects),
-            "controller": controller_info,
-            "initial_state": sc.initial.get("state", "rest"),
-            "flexsim_version": __version__,
-            "wall_time": _time.perf_counter() - wall0,
-        }
-    )
-    result.metadata.setdefault("solver", {}).update({k: v for k, v in solver.items()})
-    if "field_coordinates" in model.info and sc.outputs.get("fields"):
-        result.metadata["field_coordinates"] = {k: np.asarray(v).tolist() for k, v in model.info["field_coordinates"].items()}
+    result = execute(resolve(sc), progress=progress)
+    result.metadata["wall_time"] = _time.perf_counter() - wall0
     return result

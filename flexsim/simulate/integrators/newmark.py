@@ -37,7 +37,8 @@ import scipy.linalg as la
 
 from flexsim.errors import IntegrationError
 from flexsim.model.form import Model
-from flexsim.simulate.integrators.base import InputFunction, Trajectory, register_integrator
+from flexsim.result import Result
+from flexsim.simulate.integrators.base import InputFunction, register_integrator
 
 #: progress(fraction_done, t) is called about twice a second on long runs
 ProgressCallback = Callable[[float, float], None]
@@ -297,8 +298,12 @@ class NewmarkFamily:
         channels: Sequence[str] | None = None,
         keep_states: bool = False,
         progress: ProgressCallback | None = None,
-    ) -> Trajectory:
+    ) -> Result:
         """Step to ``t_end`` and return the outputs every ``output_every`` steps.
+
+        The Result holds the channels with their units, the coordinates ``q``,
+        ``v``, ``mu``, ``z`` in ``states`` when ``keep_states``, and the counters
+        (steps, factorizations, Newton iterations, wall time) in ``metadata["stats"]``.
 
         The number of steps is round((t_end − t)/h); t_end must be reached to
         within 1e-9 h, so choose h dividing the span.
@@ -326,19 +331,21 @@ class NewmarkFamily:
             self.status = "finished"
         y = states @ Cs.T + R[k_out] @ D.T
         outputs = {name: y[:, i] for i, name in enumerate(names)}
-        n2 = self.sizes[0]
         saved = {}
         if keep_states:
             q, v, a, mu, z, zdot = (states[:, sl] for sl in self._slices())
             saved = {"q": q, "v": v, "mu": mu, "z": z}
         self.stats["wall_time"] = _time.perf_counter() - wall0
-        return Trajectory(
+        return Result(
             time=t_grid[k_out],
-            outputs=outputs,
-            states=saved,
+            channels=outputs,
+            units={name: self.model.channels[name].unit for name in outputs},
+            roles={name: ("input" if name in self.model.inputs else "output") for name in outputs},
+            params=dict(self.model.params),
             success=ok,
             message="finished" if ok else self.message,
-            stats=dict(self.stats),
+            metadata={"stats": dict(self.stats)},
+            states=saved,
         )
 
     def _slices(self):
