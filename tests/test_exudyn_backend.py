@@ -16,7 +16,10 @@ from flexsim.files import modelfile, scenario
 from flexsim.simulate import runner
 from flexsim.simulate import driver as custom
 from flexsim.model.arms import two_link
-from flexsim.controllers.base import Controller
+from flexsim.model.arms.constrained_single_link import exact_parameters
+from flexsim.controllers import get_controller
+from flexsim.controllers.base import Controller, LinearRealization, close_loop_linear
+from flexsim.controllers.damaren1998 import MuTipPD
 from flexsim.simulate.signals import signal_from_spec
 
 from conftest import MODELS, SCENARIOS
@@ -142,8 +145,6 @@ def test_constrained_arm_small_motion_matches_custom_backend_and_exact(liu):
         assert err < 1e-5, f"{name}: {err:.2e} of its peak"
         assert exu.units[name] == ref.units[name]
     exact_mod = pytest.importorskip("flexsim.exact")
-    from flexsim.model.arms.constrained_single_link import exact_parameters
-
     exact = exact_mod.open_loop_response(exact_parameters(liu.params), signals["hub_torque"], exu.time)
     for name in ("hub_angle", "contact_force", "root_moment"):
         peak = np.abs(exact[name]).max()
@@ -213,8 +214,6 @@ def test_unforced_undamped_arm_conserves_energy(damaren):
 
 def test_prestep_hold_is_a_first_order_delay(damaren):
     """Halving h halves the difference between the pre-step controller and the implicit reference."""
-    from flexsim.controllers.damaren1998 import MuTipPD
-
     def run(h, coupling):
         arm = fx.build("two_link", damaren.params, 2, fx.ExudynOptions(coupling=coupling))
         ctrl = MuTipPD({"theta_d": np.pi / 2, "duration": 5.0})
@@ -262,9 +261,6 @@ def test_unknown_sensor_names_the_arm_channels(liu):
 
 def test_linear_controller_runs_through_its_realization(liu):
     """hub_pd (a linear realization) on the exudyn arm agrees with the custom backend's implicit closed loop."""
-    from flexsim.controllers import get_controller
-    from flexsim.controllers.base import close_loop_linear
-
     ctrl = get_controller("hub_pd")({"kp": 5.0, "kd": 0.1})
     model = modelfile.build(liu.with_overrides({"mesh.elements": 4}))
     reference = {"hub_angle_reference": ramp(1e-3, 0.2)}
@@ -305,8 +301,6 @@ class _LaggedPD(Controller):
     actuators = ("hub_torque",)
 
     def realization(self, plant):
-        from flexsim.controllers.base import LinearRealization
-
         kp, kd, lag = 5.0, 0.1, 0.02
         return LinearRealization(
             A=[[-1.0 / lag]], B_y=[[-kp / lag, -kd / lag]], B_r=[[kp / lag]], C=[[1.0]], D_y=[[0.0, 0.0]],
@@ -317,8 +311,6 @@ class _LaggedPD(Controller):
 
 def test_controller_states_are_stepped_for_the_held_input(liu):
     """A realization with a state: exact zero-order-hold stepping, O(h) from the implicit custom loop."""
-    from flexsim.controllers.base import close_loop_linear
-
     ctrl = _LaggedPD({})
     model = modelfile.build(liu.with_overrides({"mesh.elements": 4}))
     reference = {"hub_angle_reference": ramp(1e-3, 0.2)}

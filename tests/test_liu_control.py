@@ -1,5 +1,7 @@
 """Contact-force control of the constrained arm (Liu 2016, secs. 5-8)."""
 
+import json
+import tomllib
 import warnings
 
 import numpy as np
@@ -7,6 +9,7 @@ import pytest
 
 from flexsim.linear import poles as loop, statespace
 from flexsim.simulate import runner
+from flexsim.studies import convergence
 from flexsim.files import scenario
 from flexsim.cli.app import main
 from flexsim.errors import IntegrationError
@@ -76,8 +79,6 @@ def test_modal_compensator_spills_over_on_the_undamped_fe_plant():
 
 
 def _data(path):
-    import tomllib
-
     return tomllib.loads(path.read_text())
 
 
@@ -95,8 +96,6 @@ def test_warnings_outside_the_validity_range():
 
 def test_poles_command_json(capsys):
     assert main(["poles", str(REGULATION), "--json", "--set", "mesh.elements=8"]) == 0
-    import json
-
     data = json.loads(capsys.readouterr().out)
     assert data["elements"] == 8 and data["compensator_modes"] == 15
     assert data["poles"] and data["exact_poles"]
@@ -117,8 +116,6 @@ def test_disturbance_run_converges_in_the_mesh():
 
 @pytest.fixture(scope="module")
 def loop_study():
-    from flexsim.studies import convergence
-
     return convergence.loop_study(scenario.load(REGULATION))
 
 

@@ -90,10 +90,11 @@ class ExudynArm:
 
     # ----- inputs ------------------------------------------------------------------------
     def _actuator(self, name: str, marker: int, sign: float = 1.0) -> None:
-        uf = None
-        if self.options.coupling == "implicit":
-            def uf(mbs, t, load, _name=name, _sign=sign):
-                return [0.0, 0.0, _sign * self._user_function(t)[_name]] if self._user_function else [0.0, 0.0, 0.0]
+        def load_user_function(mbs, t, load, _name=name, _sign=sign):
+            # implicit coupling: the controller is evaluated at every Newton iteration (coupling.py)
+            return [0.0, 0.0, _sign * self._user_function(t)[_name]] if self._user_function else [0.0, 0.0, 0.0]
+
+        uf = load_user_function if self.options.coupling == "implicit" else None
         self._loads.setdefault(name, []).append((self.builder.torque(marker, uf), sign))
 
     def apply(self, values: Mapping[str, float]) -> None:

@@ -29,7 +29,6 @@ from typing import Mapping
 import numpy as np
 import scipy.linalg as la
 
-from flexsim.controllers.base import Controller
 from flexsim.errors import PluginError
 
 
@@ -47,8 +46,6 @@ class ControllerCoupling:
             self.sensors, self.references, self.actuators = self.real.sensors, self.real.references, self.real.actuators
             self.nstates = len(self.real.state_names)
         else:
-            if type(ctrl).output is Controller.output:
-                raise PluginError(f"controller {ctrl.name!r} has neither a linear realization for this plant nor an output()")
             self.nstates = int(getattr(ctrl, "nstates", 0))
         self.xc = np.zeros(self.nstates)
         self.sample = getattr(ctrl, "dt", None)
@@ -76,7 +73,12 @@ class ControllerCoupling:
             for name, (unit, cx, dy, dr) in r.extra_outputs.items():
                 out[name] = float(np.asarray(cx) @ self.xc + np.asarray(dy) @ yv + np.asarray(dr) @ rv)
             return out
-        return {k: float(v) for k, v in self.ctrl.output(t, self.xc, dict(y), self.params).items()}
+        try:
+            out = self.ctrl.output(t, self.xc, dict(y), self.params)
+        except NotImplementedError:  # the contract's default: neither a realization nor an output()
+            raise PluginError(f"controller {self.ctrl.name!r} has neither a linear realization for this plant "
+                              "nor an output()") from None
+        return {k: float(v) for k, v in out.items()}
 
     def advance(self, t: float, h: float, y: Mapping[str, float]) -> None:
         """Step the controller states from t to t + h with y held."""
