@@ -51,7 +51,7 @@ import scipy.linalg as la
 
 from flexsim.errors import FlexsimError, IntegrationError
 from flexsim.model.form import Model
-from flexsim.simulate import initial
+from flexsim.simulate.initial import initial_state as resolve_initial_state
 
 #: block length of the linear recurrence (samples); any value gives the same result
 BLOCK = 64
@@ -562,7 +562,7 @@ def initial_state(model: Model, ss: StateSpace, kind: str, r0: np.ndarray) -> np
     """x_0 for ``initial_state`` ``"rest"`` (zero) or ``"equilibrium"`` (static under r_0)."""
     if kind == "rest":
         return np.zeros(ss.nx)
-    x0 = initial.initial_state(model, {"state": kind}, "initial_state", r=r0)
+    x0 = resolve_initial_state(model, {"state": kind}, "initial_state", r=r0)
     return ss.state(x0.q, x0.v, x0.z)
 
 
