@@ -4,7 +4,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import h5py
@@ -124,10 +123,13 @@ def test_ctrl_c_leaves_no_complete_archive(tmp_path):
          "--set", "solver.t_end=400.0", "--set", "solver.dt=1e-4", "--set", "mesh.elements=16"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tmp_path,
     )
-    time.sleep(3.0)
-    assert proc.poll() is None, proc.communicate()
+    # wait for the run's first progress line (it is then stepping, past the imports), not for a fixed time:
+    # on a loaded machine the imports alone can take longer than any fixed sleep
+    first = proc.stderr.readline()
+    assert b"%" in first and proc.poll() is None, first + proc.communicate()[1]
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=120)
+    err = first + err
     assert proc.returncode == 130, err
     assert b"interrupted" in err
     assert not out.exists()
