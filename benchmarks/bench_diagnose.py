@@ -34,7 +34,8 @@ from flexsim.files import modelfile  # noqa: E402
 from flexsim.model.arms import ARMS  # noqa: E402
 from flexsim.judge.diagnose import diagnose  # noqa: E402
 from flexsim.model.effects import apply_effects  # noqa: E402
-from flexsim.simulate.replay import blas_threads, synthesize  # noqa: E402
+from flexsim.pool import blas_threads  # noqa: E402
+from flexsim.simulate.replay import synthesize  # noqa: E402
 
 EXAMPLE = REPO.parent / "shared" / "data" / "example_damped.h5"
 MODEL = REPO / "models" / "liu2016.toml"

@@ -15,10 +15,13 @@ from flexsim.files import history, modelfile
 from flexsim.model.arms import ARMS
 from flexsim.cli import compare as compare_cmd
 from flexsim.cli import diagnose as diagnose_cmd
-from flexsim.judge.compare import channel_comparison, compare_spec, identify_modes, model_modes
+from flexsim.judge.compare import compare_spec
+from flexsim.judge.modes import identify_modes, model_modes
+from flexsim.judge.residuals import channel_comparison
 from flexsim.model.effects import apply_effects
 from flexsim.files.measurement import read
-from flexsim.simulate.replay import blas_threads, simulate_outputs
+from flexsim.pool import blas_threads
+from flexsim.simulate.replay import simulate_outputs
 
 PARAMS = {"link.length": 0.9, "link.mass_per_length": 0.405, "link.EI": 2.9046, "hub.inertia": 0.01}
 

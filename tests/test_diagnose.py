@@ -26,7 +26,8 @@ from flexsim.cli import diagnose as diagnose_cmd
 from flexsim.judge.diagnose import NOISE_MATCH, diagnose
 from flexsim.model.effects import apply_effects
 from flexsim.files.measurement import Channel, Measurement, read, write
-from flexsim.simulate.replay import blas_threads, synthesize
+from flexsim.pool import blas_threads
+from flexsim.simulate.replay import synthesize
 
 PARAMS = {"link.length": 0.9, "link.mass_per_length": 0.405, "link.EI": 2.9046, "hub.inertia": 0.01}
 NOISE = {"hub_angle": 1e-5, "contact_force": 2e-3, "root_moment": 2e-3}  # as shared/data/example_damped.h5

@@ -187,7 +187,7 @@ def test_alias_and_order(arm):
 
 def test_kelvin_voigt_modal_damping(arm):
     """C = c K_beam gives ζ_n = c ω_n / 2 for every mode (shared/data/README.md table), to round-off."""
-    from flexsim.judge.compare import model_modes
+    from flexsim.judge.modes import model_modes
 
     c = 2.5e-3
     damped = apply_effects(arm, [{"name": "kelvin_voigt_damping", "c": c}])

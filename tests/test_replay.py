@@ -9,7 +9,11 @@ from flexsim.model.arms import ARMS
 from flexsim.model.effects import apply_effects
 from flexsim.errors import FlexsimError
 from flexsim.files.measurement import Channel, Measurement, read
-from flexsim.simulate.replay import blas_threads, converged_replay, discretize, linear_response, replay, simulate_outputs, state_space, synthesize
+from flexsim.judge.refine import converged_replay
+from flexsim.linear.discretize import discretize
+from flexsim.linear.statespace import state_space
+from flexsim.pool import blas_threads
+from flexsim.simulate.replay import linear_response, replay, simulate_outputs, synthesize
 from flexsim.simulate.driver import simulate
 from flexsim.linear.statics import static_outputs
 
@@ -91,7 +95,7 @@ def test_newmark_converges_to_exact_replay(effects):
     model = apply_effects(arm(4), effects)
     t = np.arange(0.0, 0.2 + 1e-12, 1e-3)
     m = measurement_of(t, torque(t))
-    exact = replay(model, m, OUTPUTS).outputs
+    exact = replay(model, m, OUTPUTS).channels
     steps, errors = [1e-4, 5e-5, 2.5e-5], []
     for dt in steps:
         res = simulate(model, {"hub_torque": lambda s: np.interp(s, t, torque(t))}, 0.2, dt, channels=OUTPUTS)
@@ -108,7 +112,7 @@ def test_zero_order_hold_is_a_staircase():
     model = arm(4)
     t = np.arange(0.0, 0.1 + 1e-12, 1e-3)
     u = np.round(torque(t) * 4) / 4
-    zoh = replay(model, measurement_of(t, u, hold="zero_order"), OUTPUTS).outputs
+    zoh = replay(model, measurement_of(t, u, hold="zero_order"), OUTPUTS).channels
     fine = np.linspace(0.0, 0.1, 100 * 64 + 1)
     stair = u[np.minimum(np.floor(fine / 1e-3 + 1e-9).astype(int), t.size - 1)]
     ref, _ = simulate_outputs(model, fine, stair[:, None], OUTPUTS, "linear")
@@ -120,7 +124,7 @@ def test_equilibrium_initial_state():
     """initial_state = equilibrium: a constant torque leaves every output at its static value (rtol 1e-9)."""
     model = apply_effects(arm(6), [{"name": "kelvin_voigt_damping", "c": 1e-3}, {"name": "actuator_lag", "time_constant": 1e-3}])
     t = np.arange(0.0, 0.05 + 1e-12, 5e-4)
-    out = replay(model, measurement_of(t, np.full_like(t, 0.9), initial="equilibrium"), OUTPUTS).outputs
+    out = replay(model, measurement_of(t, np.full_like(t, 0.9), initial="equilibrium"), OUTPUTS).channels
     static = static_outputs(model, np.array([0.9]))
     for n in OUTPUTS:
         np.testing.assert_allclose(out[n], static[n], rtol=1e-9, atol=0)
@@ -132,8 +136,8 @@ def test_nonlinear_replay_converges():
     model = apply_effects(arm(4), [{"name": "hub_coulomb_friction", "torque": 0.05}])
     t = np.arange(0.0, 0.15 + 1e-12, 1e-3)
     m = measurement_of(t, torque(t))
-    ref = replay(model, m, OUTPUTS, substeps=1024, tol=1e-4).outputs
-    coarse = replay(model, m, OUTPUTS).outputs
+    ref = replay(model, m, OUTPUTS, substeps=1024, tol=1e-4).channels
+    coarse = replay(model, m, OUTPUTS).channels
     for n in OUTPUTS:
         assert rms(coarse[n] - ref[n]) <= 1e-4 * rms(ref[n])
     res = simulate(model, {"hub_torque": lambda s: np.interp(s, t, torque(t))}, 0.15, 2.5e-5, channels=OUTPUTS)
@@ -148,8 +152,8 @@ def test_example_residuals(shared):
     expected = {"hub_angle": (2.4e-2, 209), "contact_force": (0.20, 97), "root_moment": (5.7e-2, 25)}
     base = ARMS["constrained_single_link"].build(m.parameters, 40)
     with blas_threads(1):
-        nominal = replay(base, m).outputs
-        damped = replay(apply_effects(base, [{"name": "kelvin_voigt_damping", "c": 2.5e-3}]), m).outputs
+        nominal = replay(base, m).channels
+        damped = replay(apply_effects(base, [{"name": "kelvin_voigt_damping", "c": 2.5e-3}]), m).channels
     for n, (rel, noise) in expected.items():
         ch = m.channels[n]
         e = ch.values - nominal[n]
@@ -186,13 +190,13 @@ def test_synthesize_noise_and_seed():
     a = synthesize(model, t, {"hub_torque": torque(t)}, {"hub_angle": 1e-5, "contact_force": 2e-3}, seed=4)
     b = synthesize(model, t, {"hub_torque": torque(t)}, {"hub_angle": 1e-5, "contact_force": 2e-3}, seed=4)
     assert a == b and a.channels["contact_force"].noise_std == 2e-3
-    clean = replay(model, a, ["contact_force"]).outputs["contact_force"]
+    clean = replay(model, a, ["contact_force"]).channels["contact_force"]
     # sample std of 500 normal values: within 4 standard errors (sqrt(1/(2n)) = 3 %)
     assert rms(a.channels["contact_force"].values - clean) == pytest.approx(2e-3, rel=0.13)
 
 
 def test_blas_threads_restores():
-    import flexsim.simulate.replay as rp
+    import flexsim.pool as rp
 
     libs = rp.blas_threads._libraries()
     before = [int(get()) for get, _ in libs]

@@ -210,7 +210,7 @@ def with_measured_configuration(spec: "ModelSpec", measurement) -> tuple["ModelS
     trial = replace(spec, configuration=theta)
     rep = replay(build(trial), measurement, outputs=list(names))
     for i, n in enumerate(names):
-        theta[f"theta{i + 1}"] += float(np.mean(measurement.channels[n].values - rep.outputs[n]))
+        theta[f"theta{i + 1}"] += float(np.mean(measurement.channels[n].values - rep.channels[n]))
     note = (f"linearized at the measured joint angles theta1 = {theta['theta1']:.6g} rad, "
             f"theta2 = {theta['theta2']:.6g} rad (the record's mean offset from the replayed deviations; "
             "no [configuration] in the model file)")

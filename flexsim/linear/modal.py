@@ -5,14 +5,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as la
 
+from flexsim.linear.statespace import constraint_basis
 from flexsim.model.form import Model, _dense
-
-
-def constraint_basis(model: Model) -> np.ndarray:
-    """Orthonormal basis Z of the null space of G (q = Z p satisfies G q = 0), shape (n2, n2 - m)."""
-    if model.m_pos == 0:
-        return np.eye(model.n2)
-    return la.null_space(_dense(model.G))
 
 
 def natural_frequencies(model: Model, count: int | None = None, include_rigid: bool = False):
@@ -35,7 +29,9 @@ def natural_frequencies(model: Model, count: int | None = None, include_rigid: b
     (omega, shapes)
         omega shape (k,) [rad/s] ascending; shapes (n2, k), mass-normalized.
     """
-    Z = constraint_basis(model)
+    # the SVD basis: the lowest frequencies of fine meshes are round-off sensitive (1e-8 at 256 elements),
+    # and the frequency studies (flexsim converge, Rayleigh-Ritz bounds from above) are made with it
+    Z = constraint_basis(model.block("G"), select=False)
     M = Z.T @ _dense(model.M) @ Z
     K = Z.T @ _dense(model.K) @ Z
     M = 0.5 * (M + M.T)

@@ -1,0 +1,103 @@
+"""The verdict rules of diagnose, in words: the criteria, the evidence of each fit, the description of the verdict."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flexsim.judge.candidates import CandidateFit
+from flexsim.judge.compare import Comparison
+from flexsim.judge.fit import PARAMETER_PENALTY
+from flexsim.judge.residuals import NOISE_MATCH
+
+#: share of the held-out excess error the best candidate must remove to be named
+EXPLAINED = 0.9
+
+
+def criteria_text() -> str:
+    """The verdict rules in one paragraph (for reports)."""
+    return (f"verdict 'none' when the nominal model's RMS residual is within {NOISE_MATCH} noise_std in every output "
+            f"channel over the whole record; otherwise the best candidate (lowest held-out error, x{PARAMETER_PENALTY} "
+            f"per parameter beyond the first) when it removes at least {100 * EXPLAINED:.0f} % of the held-out excess "
+            f"error sum_c sqrt(max(r_c^2 - 1 - delta, 0)), r_c = RMS(residual)/noise_std on the held-out segment, "
+            f"delta = 3 sqrt(2/n) the spread of r_c^2 for n samples of white noise; "
+            f"otherwise 'unexplained'")
+
+
+def format_parameters(fit: CandidateFit) -> str:
+    parts = []
+    for p in fit.candidate.effect.parameters:
+        if p.name in fit.parameters:
+            v, u = fit.parameters[p.name], fit.uncertainty.get(p.name, float("nan"))
+            unit = "" if p.unit in ("1", "") else f" {p.unit}"
+            parts.append(f"{p.name} = {v:.4g} ± {u:.2g}{unit}")
+    return ", ".join(parts)
+
+
+def evidence(fit: CandidateFit, nominal: Comparison, heldout0: dict, t_split: float, final: Comparison | None) -> str:
+    if fit.failure:
+        return f"could not be fitted: {fit.failure}"
+    chans = "; ".join(f"{c} {heldout0[c]:.3g} -> {fit.heldout.get(c, float('nan')):.3g}" for c in heldout0)
+    text = (f"fitted on t < {t_split:.3g} s, it removes {100 * max(fit.removed, -9.99):.0f} % of the held-out excess error "
+            f"(t > {t_split:.3g} s; RMS residual in noise units, nominal -> with the effect: {chans})")
+    if fit.at_bound:
+        text += f"; {', '.join(fit.at_bound)} at the bound of its range"
+    if fit.nuisance:
+        text += "; refined on the whole record: " + ", ".join(f"{n} = {v:.3g} ± {u:.2g}" for n, (v, u) in fit.nuisance.items())
+    shown = {k: v for k, v in fit.candidate.options.items() if k not in fit.nuisance and isinstance(v, str)}
+    if shown:
+        text += "; " + ", ".join(f"{k} = {v}" for k, v in shown.items())
+    bands = [(c, b) for c, ch in nominal.channels.items() for b in ch.bands[:1] if not ch.matches]
+    if bands and fit.removed > 0.5:
+        text += "; it explains the nominal residual's main band" + ("s" if len(bands) > 1 else "") + " (" + ", ".join(
+            f"{c} {b.f_lo:.3g}-{b.f_hi:.3g} Hz" for c, b in bands) + ")"
+    if final is not None and final.modes and nominal.modes:
+        rows = [r for r in final.modes if r.get("identified")][:4]
+        if rows:
+            text += "; identified modes (f [Hz], damping ratio) data vs model with the effect: " + ", ".join(
+                f"({r['data_frequency_hz']:.3g}, {r['data_damping_ratio']:.3g}) vs ({r['model_frequency_hz']:.3g}, "
+                f"{r['model_damping_ratio']:.3g})" for r in rows)
+    text += f"; signature of {fit.candidate.name}: {fit.candidate.effect.signature}"
+    return text
+
+
+def residual_description(comparison: Comparison) -> str:
+    parts = []
+    for c in sorted(comparison.channels.values(), key=lambda c: -c.error_noise):
+        if c.matches:
+            continue
+        bits = [f"{c.name} {c.error_noise:.3g} x noise"]
+        if c.failing:
+            bits.append("in " + ", ".join(f"{i.t_start:.2f}-{i.t_end:.2f} s" for i in c.failing[:3]))
+        if c.bands:
+            bits.append("at " + ", ".join(f"{b.f_lo:.3g}-{b.f_hi:.3g} Hz ({100 * b.fraction:.0f} % of its power)"
+                                          for b in c.bands[:3]))
+        bits.append("white" if c.white else "not white")
+        parts.append(" ".join(bits[:1]) + (": " + "; ".join(bits[1:]) if len(bits) > 1 else ""))
+    return "; ".join(parts)
+
+
+def describe(verdict: str, best: CandidateFit | None, nominal: Comparison, heldout0: dict, fits) -> str:
+    if verdict == "none":
+        text = (f"nothing is missing: the nominal model matches every channel to within {NOISE_MATCH} noise_std ("
+                + ", ".join(f"{c.name} {c.error_noise:.3g}" for c in nominal.channels.values()) + ")")
+        if best is not None and best.removed > 0.5 and best.score < 0.97 * math.sqrt(np.mean(np.square(list(heldout0.values())))):
+            text += (f"; {best.candidate.label} would lower the held-out error slightly, to {best.score:.3g} x noise, "
+                     "below the threshold of a missing effect")
+        return text
+    residual = residual_description(nominal)
+    if verdict == "unexplained":
+        if best is None:
+            return "the error is unexplained: no candidate could be fitted; the nominal residual: " + residual
+        return (f"the error is unexplained: the best candidate, {best.candidate.label}, removes only "
+                f"{100 * best.removed:.0f} % of the held-out excess error (at least {100 * EXPLAINED:.0f} % needed); "
+                f"the nominal residual: {residual}")
+    text = (f"{best.candidate.label} explains the error: it removes {100 * best.removed:.0f} % of the held-out excess "
+            f"error ({format_parameters(best)})")
+    left = [f"{c} {v[1]:.3g} x noise" for c, v in best.full.items() if v[1] > 1.5]
+    if left:
+        text += "; some error remains (" + ", ".join(left) + "): apply it and run diagnose again for a second effect"
+    if len(fits) > 1 and not fits[1].failure and fits[1].removed >= EXPLAINED and fits[1].score < 1.1 * best.score:
+        text += f"; {fits[1].candidate.label} explains the data almost as well (held-out {fits[1].score:.3g} vs {best.score:.3g})"
+    return text
