@@ -34,6 +34,22 @@ API
 
 Raises :class:`flexsim.errors.FlexsimError` when Dask is asked for but not installed, or its
 scheduler cannot be reached.
+
+Examples
+--------
+A sweep (points are pure functions of their task; spawned workers or Dask give the same bits)::
+
+    with Pool(0 if in_process else min(jobs, len(todo)), scheduler=scheduler) as pool:
+        for batch in pool.batches(evaluate_point, [(task,) for task in todo]):
+            for _, point in batch:
+                state.store(point)
+            write(state)                 # one archive write per batch
+
+Diagnose (forked workers inherit the loaded user effects; each caches its problem by a token)::
+
+    pool = Pool(2, start="fork", initializer=_worker_init, initargs=(files,), warm=True)
+    for batch in pool.batches(_worker_fit, [(token, job, c.name, c.options) for c in order]):
+        ...
 """
 
 from __future__ import annotations
@@ -143,7 +159,7 @@ class Pool:
     def __init__(self, workers: int | None = None, *, scheduler: str | None = None, start: str = "spawn",
                  initializer: Callable | None = None, initargs: tuple = (), warm: bool = False) -> None:
         if start not in ("fork", "spawn"):
-            raise FlexsimError(f"start must be 'fork' or 'spawn'; got {start!r}")
+            raise ValueError(f"start must be 'fork' or 'spawn'; got {start!r}")
         self.scheduler = scheduler
         self.workers = int(os.cpu_count() or 1) if workers is None else max(0, int(workers))
         self._executor = None

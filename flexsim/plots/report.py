@@ -36,6 +36,8 @@ from matplotlib.figure import Figure
 from scipy import signal as sps
 
 from flexsim import __version__
+from flexsim.files import history
+from flexsim.judge.verdict import criteria_text
 
 
 def _save(fig: Figure, path: Path) -> str:
@@ -284,8 +286,6 @@ def replay_text(comparison) -> str:
 
 
 def _history_section(entries: list[dict] | None, archive: str | None) -> str:
-    from flexsim.files import history
-
     if not entries:
         return ""
     return ("\n## History of this measurement\n\n"
@@ -356,8 +356,6 @@ def write_compare_report(comparison, measurement, directory: str | os.PathLike, 
     directory.mkdir(parents=True, exist_ok=True)
     figures = write_compare_figures(comparison, measurement, directory)
     if entries:
-        from flexsim.files import history
-
         _save(history.figure(entries), directory / "history.png")
     write_json(comparison.to_dict(), directory / "comparison.json")
     path = directory / "summary.md"
@@ -378,8 +376,6 @@ def _params_text(fit) -> str:
 
 def diagnose_markdown(diagnosis, entries=None, archive=None, applied_path: str | None = None) -> str:
     """The summary of a diagnosis (Markdown)."""
-    from flexsim.judge.diagnose import criteria_text
-
     nom = diagnosis.nominal
     meas = Path(nom.measurement_path).name if nom.measurement_path else "measurement"
     lines = [f"# Diagnosis of model `{diagnosis.model_name}` against measurement `{meas}`", "",
@@ -445,8 +441,6 @@ def write_diagnose_report(diagnosis, measurement, directory: str | os.PathLike, 
             _save(winner_figure(diagnosis.nominal.channels[name], ch, diagnosis.final.time,
                                 diagnosis.winner.candidate.label, diagnosis.split_time), directory / f"winner_{name}.png")
     if entries:
-        from flexsim.files import history
-
         _save(history.figure(entries), directory / "history.png")
     data = diagnosis.to_dict()
     data["details"]["nominal_comparison"] = diagnosis.nominal.to_dict()
