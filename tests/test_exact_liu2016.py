@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from flexsim.exact import LIU2016_GAINS, LIU2016_LAMBDA_D, ConstrainedArmParameters, G_f_u, G_lambda_tau, G_lambda_u, G_root_moment_tau, G_tau_u, G_theta_tau, G_theta_u, T_parallel, alpha_roots, beta_roots, closed_loop_poles, closed_loop_response, delta_roots, natural_frequencies, open_loop_residues, open_loop_response, p_roots, passivity_limit_k, theta_roots, z_roots
-from flexsim.exact.liu2016 import _chi, _count_zeros
+from flexsim.exact.liu2016 import functions
+from flexsim.exact.liu2016.closed_loop import _chi, _count_zeros
 
 PI = math.pi
 NOMINAL = ConstrainedArmParameters.nominal()
@@ -285,14 +286,12 @@ def test_series_and_closed_forms_join_continuously(monkeypatch):
     # one or the other at the same points gives the same P, Q, Z, R, Δ and z-derivatives
     # (measured 1e-15 for the values, 1e-14 for the z-derivatives, whose closed forms cancel
     # ~30-fold at |β| = 1.5; allowed 1e-14 and 5e-14)
-    from flexsim.exact import liu2016
-
     beta = 1.5 * np.exp(1j * np.linspace(0, 2 * PI, 17))
     shat = -1j * beta**2
-    monkeypatch.setattr(liu2016, "_SERIES_RADIUS", 10.0)
-    series = liu2016._beam(shat, derivatives=True)
-    monkeypatch.setattr(liu2016, "_SERIES_RADIUS", 0.0)
-    closed = liu2016._beam(shat, derivatives=True)
+    monkeypatch.setattr(functions, "_SERIES_RADIUS", 10.0)
+    series = functions._beam(shat, derivatives=True)
+    monkeypatch.setattr(functions, "_SERIES_RADIUS", 0.0)
+    closed = functions._beam(shat, derivatives=True)
     scale = np.exp(closed["mu"])
     for name in ("P", "Q", "Z", "R", "Dl", "P_z", "Q_z", "Z_z", "R_z"):
         tol = 5e-14 if name.endswith("_z") else 1e-14
