@@ -2,16 +2,24 @@
 
 Every user error (a bad file, a bad argument) is printed on one line and
 exits with code 2; a failed run exits with 1.
+
+The sub-commands are one module each (:data:`COMMANDS`); each has
+``add_parser(subparsers)``, which registers the command and sets
+``func(args) -> int``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from flexsim import __version__
-from flexsim.cli.commands import COMMANDS
+from flexsim.cli import compare, converge, diagnose, export, info, listing, modes, plot, poles, run, sweep
 from flexsim.errors import FlexsimError
+
+#: The sub-commands, in the order ``flexsim --help`` lists them.
+COMMANDS = [modes, converge, run, plot, info, export, poles, sweep, compare, diagnose, listing]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,8 +48,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"flexsim {args.command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # output piped into a reader that stopped early (| head)
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import tomllib
 
+import numpy as np
+
 from flexsim.errors import FlexsimError
 
 
@@ -30,8 +32,6 @@ def print_json(data: object) -> None:
 
 
 def _to_builtin(obj):
-    import numpy as np
-
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, (np.floating, np.integer)):

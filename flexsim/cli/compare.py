@@ -7,6 +7,11 @@ import time
 from pathlib import Path
 
 from flexsim.cli.common import print_json
+from flexsim.errors import FlexsimError
+from flexsim.files import history, measurement, modelfile
+from flexsim.judge.compare import compare_spec
+from flexsim.model.effects import load_user_effects
+from flexsim.plots.report import write_compare_report
 
 
 def add_parser(sub) -> None:
@@ -46,11 +51,6 @@ class Progress:
 
 def load_inputs(args):
     """Model spec and measurement of the command line (user effect files loaded first)."""
-    from flexsim.files import measurement as measurement_mod
-    from flexsim.files import modelfile
-    from flexsim.model.effects import load_user_effects
-    from flexsim.errors import FlexsimError
-
     for file in args.effects:
         load_user_effects(file)
     spec = modelfile.load(args.model)
@@ -58,7 +58,7 @@ def load_inputs(args):
         if args.elements < 1:
             raise FlexsimError(f"--elements must be >= 1; got {args.elements}")
         spec = spec.with_overrides({"mesh.elements": args.elements})
-    meas = measurement_mod.read(args.measurement)
+    meas = measurement.read(args.measurement)
     return spec, meas
 
 
@@ -81,8 +81,6 @@ def text_summary(comparison) -> str:
 
 def record_history(comparison, spec, measurement_path: str, report_dir: Path, command: str):
     """Add the comparison to the archive beside the report; return (entries, archive path)."""
-    from flexsim.files import history
-
     archive = history.archive_path(report_dir)
     entry = history.entry_of(comparison, spec.text, command, str(report_dir))
     entries = history.record(archive, measurement_path, entry)
@@ -90,9 +88,6 @@ def record_history(comparison, spec, measurement_path: str, report_dir: Path, co
 
 
 def run(args) -> int:
-    from flexsim.judge.compare import compare_spec
-    from flexsim.plots.report import write_compare_report
-
     progress = Progress(enabled=not args.quiet)
     spec, meas = load_inputs(args)
     comparison, _ = compare_spec(spec, meas, refine=not args.no_refine, modes=not args.no_modes, progress=progress)

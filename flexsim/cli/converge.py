@@ -8,13 +8,10 @@ step are refined together.
 
 from __future__ import annotations
 
-import tomllib
-from pathlib import Path
-
-from flexsim.studies import convergence
-from flexsim.files import modelfile, scenario
-from flexsim.errors import ModelFileError
 from flexsim.cli.common import print_json
+from flexsim.files import modelfile, scenario
+from flexsim.files.targets import is_scenario
+from flexsim.studies import convergence
 
 
 def add_parser(sub) -> None:
@@ -28,18 +25,8 @@ def _fmt(x, spec="{:9.2e}") -> str:
     return " " * 9 if x is None else spec.format(x)
 
 
-def _is_scenario(path: str) -> bool:
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ModelFileError(f"{path}: file not found") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ModelFileError(f"{path}: not a readable TOML file: {exc}") from None
-    return "model" in data and "arm" not in data
-
-
 def run(args) -> int:
-    if _is_scenario(args.file):
+    if is_scenario(args.file):
         return run_loop(args)
     spec = modelfile.load(args.file)
     freq = convergence.frequency_study(spec)

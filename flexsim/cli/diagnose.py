@@ -6,6 +6,11 @@ from pathlib import Path
 
 from flexsim.cli.common import print_json
 from flexsim.cli.compare import Progress, load_inputs, record_history
+from flexsim.errors import FlexsimError
+from flexsim.files import modelfile
+from flexsim.judge.diagnose import applied_model_text, diagnose
+from flexsim.model.effects import EFFECTS
+from flexsim.plots.report import write_diagnose_report
 
 
 def add_parser(sub) -> None:
@@ -44,12 +49,6 @@ def default_applied_path(model_path: str, effect: str) -> Path:
 
 
 def run(args) -> int:
-    from flexsim.files import modelfile
-    from flexsim.judge.diagnose import applied_model_text, diagnose
-    from flexsim.model.effects import EFFECTS
-    from flexsim.errors import FlexsimError
-    from flexsim.plots.report import write_diagnose_report
-
     progress = Progress(enabled=not args.quiet)
     spec, meas = load_inputs(args)
     names = None

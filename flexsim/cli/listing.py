@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+from flexsim.controllers import CONTROLLERS
+from flexsim.model.arms import ARMS
+from flexsim.model.effects import EFFECTS
+from flexsim.simulate.integrators import INTEGRATORS
+
 KINDS = ("controllers", "effects", "integrators", "arms")
 
 
@@ -17,17 +22,13 @@ def _first_line(doc: str | None) -> str:
 
 def _rows(kind: str):
     if kind == "controllers":
-        from flexsim.controllers import CONTROLLERS
-
         for name, cls in sorted(CONTROLLERS.items()):
             params = [(p.name, p.unit, p.default, p.doc) for p in cls.parameters]
             extra = f"sensors {', '.join(cls.sensors) or '-'}; references {', '.join(cls.references) or '-'}; " \
                     f"actuators {', '.join(cls.actuators)}"
             yield name, _first_line(cls.__doc__), params, extra
     elif kind == "effects":
-        from flexsim.model import effects
-
-        for name, cls in sorted(effects.EFFECTS.items()):
+        for name, cls in sorted(EFFECTS.items()):
             params = []
             for p in getattr(cls, "parameters", ()):
                 pname, unit, default, bounds, doc = (p.name, p.unit, p.default, getattr(p, "bounds", None), p.doc) \
@@ -37,13 +38,9 @@ def _rows(kind: str):
             arms = ", ".join(getattr(cls, "arms", ()) or ())
             yield name, _first_line(cls.__doc__), params, f"arms {arms}" if arms else ""
     elif kind == "integrators":
-        from flexsim.simulate.integrators import INTEGRATORS
-
         for name, cls in sorted(INTEGRATORS.items()):
             yield name, _first_line(cls.__doc__), [], f"order {cls.order}"
     else:
-        from flexsim.model.arms import ARMS
-
         for name, module in sorted(ARMS.items()):
             params = [(p.name, p.unit, p.default, p.doc) for p in module.PARAMETERS]
             yield name, _first_line(module.__doc__), params, f"inputs {', '.join(module.INPUTS)}"

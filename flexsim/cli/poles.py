@@ -36,6 +36,6 @@ def run(args) -> int:
         print(line)
     if data["hidden_poles"]:
         hp = np.array([complex(*z) for z in data["hidden_poles"]])
-        print(f"hidden undamped poles (plant-compensator cancellation), |imag| [rad/s]: "
+        print("hidden undamped poles (plant-compensator cancellation), |imag| [rad/s]: "
               + ", ".join(f"{abs(z.imag):.4g}" for z in hp[hp.imag > 0][:6]) + (" ..." if np.sum(hp.imag > 0) > 6 else ""))
     return 0

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from flexsim.simulate import runner
-from flexsim.files import scenario
 from flexsim.cli.common import parse_assignments
+from flexsim.files import archive, scenario
+from flexsim.simulate import runner
 
 
 def add_parser(sub) -> None:
@@ -56,8 +56,6 @@ def summary(result) -> str:
 
 
 def run(args) -> int:
-    from flexsim.files import archive
-
     sc = scenario.load(args.scenario, parse_assignments(args.set))
     progress = Progress(enabled=not args.quiet)
     try:

@@ -15,10 +15,11 @@ import sys
 import time
 from pathlib import Path
 
-from flexsim.studies import sweep as sweep_mod
-from flexsim.errors import FlexsimError
 from flexsim.cli.common import parse_assignments
 from flexsim.cli.modes import parse_configuration
+from flexsim.errors import FlexsimError
+from flexsim.files.targets import arm_of
+from flexsim.studies import sweep as sweep_mod
 
 
 def add_parser(sub) -> None:
@@ -47,15 +48,6 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _target_arm(path: str) -> str:
-    import tomllib
-
-    try:
-        return str(tomllib.loads(Path(path).read_text(encoding="utf-8")).get("arm", ""))
-    except (OSError, tomllib.TOMLDecodeError):
-        return ""  # sweep.plan reports the file's fault
-
-
 def run(args) -> int:
     keys = tuple(k.strip() for k in args.vary.split(",") if k.strip())
     values, spacing = sweep_mod.parse_values(args.values)
@@ -66,7 +58,7 @@ def run(args) -> int:
         raise FlexsimError(f"--count must be >= 1; got {args.count}")
     if args.jobs is not None and args.jobs < 1:
         raise FlexsimError(f"--jobs must be >= 1; got {args.jobs}")
-    config = parse_configuration(args.config, _target_arm(args.target)) if args.config else None
+    config = parse_configuration(args.config, arm_of(args.target)) if args.config else None
     sw = sweep_mod.plan(args.target, keys, values, spacing=spacing, per=args.per, overrides=overrides, config=config,
                         basis=args.basis, count=args.count, mu=args.mu)
     out = Path(args.output) if args.output else Path("results") / f"{sw.name}.h5"
