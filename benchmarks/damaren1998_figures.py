@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flexsim.plots import sweep as sweep_figure
 from flexsim.studies import sweep
 
 REPO = Path(__file__).resolve().parents[1]
@@ -39,7 +40,7 @@ def figures(out: Path) -> None:
         sw = sweep.plan(MODEL, keys, values, spacing=spacing, per=per, overrides={**overrides, "mesh.elements": 2},
                         name=name, **PAPER)
         state = sweep.run(sw, out / f"{name}.h5", in_process=True, overwrite=True)
-        sweep.plot(state, out / f"{name}.png")
+        sweep_figure.plot(state, out / f"{name}.png")
         J = state.results["J_alpha"]
         fmt = lambda a: " ".join(f"{v:.3g}" for v in a)  # noqa: E731
         print(f"{name}: J_alpha per mode: max {fmt(J.max(axis=0))}; min {fmt(J.min(axis=0))}")
@@ -52,7 +53,7 @@ def timing(out: Path, elements: int, points: int, scheduler: str | None) -> None
             "in this process": dict(in_process=True)}
     cluster = None
     if scheduler is None:
-        try:
+        try:  # lazy: dask.distributed is optional; without it the benchmark times the local pools only
             from distributed import LocalCluster
 
             cluster = LocalCluster(n_workers=os.cpu_count(), threads_per_worker=1, processes=True, host="127.0.0.1",

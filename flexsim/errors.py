@@ -29,6 +29,10 @@ class ArchiveError(FlexsimError, ValueError):
     """A result archive is missing, incomplete or not a flexsim archive."""
 
 
+class SweepError(FlexsimError, ValueError):
+    """A sweep specification or archive is invalid."""
+
+
 class IntegrationError(FlexsimError, RuntimeError):
     """A time integration failed (unstable step, non-finite state, singular system)."""
 

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from flexsim.cli import app as cli
-from flexsim.studies import sweep
+from flexsim.studies import sweep, sweep_point
 from flexsim.model.arms import two_link
 from flexsim.cli import sweep as sweep_cmd
+from flexsim.plots import sweep as sweep_figure
 from flexsim.errors import FlexsimError
 
 from conftest import MODELS, REPO
@@ -91,7 +92,7 @@ def test_modal_points_equal_direct_evaluation(tmp_path):
     state = sweep.run(sw, tmp_path / "fig2.h5", in_process=True)
     assert state.completed and not state.failed
     for i, x in enumerate(sw.values):
-        p = {**sweep._prepare(sw.task(i))[0].params}
+        p = {**sweep_point.prepare(sw.task(i))[0].params}
         assert p["tip1.mass"] == p["tip2.mass"] == pytest.approx(x * 0.1, rel=1e-15)
         mq = two_link.modal_quantities(p, 2, basis="cantilever")
         np.testing.assert_array_equal(state.results["J_alpha"][i], mq.J_alpha[:4])
@@ -108,7 +109,7 @@ def test_configuration_sweep():
     points = [sweep.evaluate_point(sw.task(i)) for i in range(5)]
     J = np.array([p["results"]["J_alpha"] for p in points])
     assert J.max() < 0.03
-    direct = two_link.modal_quantities(sweep._prepare(sw.task(2))[0].params, 2, (0.0, np.pi / 2), basis="cantilever")
+    direct = two_link.modal_quantities(sweep_point.prepare(sw.task(2))[0].params, 2, (0.0, np.pi / 2), basis="cantilever")
     np.testing.assert_allclose(J[2], direct.J_alpha[:4], rtol=1e-13)
 
 
@@ -217,7 +218,7 @@ elements = 4
     np.testing.assert_array_equal(state.results["success"], [1.0, 1.0])
     peak = state.results["contact_force.peak"]
     assert np.all(peak > 0) and peak[1] > peak[0]  # a stiffer link presses harder early in the ramp
-    png = sweep.plot(state, tmp_path / "r.png")
+    png = sweep_figure.plot(state, tmp_path / "r.png")
     assert png.stat().st_size > 0
 
 
