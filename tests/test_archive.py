@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from flexsim.files import archive, measurement
+from flexsim.files.archive import writer
 from flexsim.cli import export, info
 from flexsim.errors import ArchiveError, FlexsimError
 from flexsim.result import Result
@@ -163,7 +164,7 @@ def test_two_writes_are_equal_apart_from_timestamps(tmp_path):
 
 def test_same_result_same_second_gives_the_same_bytes(tmp_path, monkeypatch):
     # stronger than the content check above: nothing in the file is random or timestamped but `created`
-    monkeypatch.setattr(archive, "_utc_now", lambda: "2016-04-01T00:00:00Z")
+    monkeypatch.setattr(writer, "_utc_now", lambda: "2016-04-01T00:00:00Z")
     result = make_result()
     files = []
     for sub in ("a", "b"):
@@ -237,7 +238,7 @@ def test_failure_in_the_middle_leaves_no_file_and_no_temp(tmp_path, monkeypatch,
         assert archive.temporary_path(target).exists()  # we really are in the middle of writing
         raise exc
 
-    monkeypatch.setattr(archive, "_write_fields", explode)
+    monkeypatch.setattr(writer, "_write_fields", explode)
     with pytest.raises(type(exc)):
         archive.write(make_result(), target)
     assert sorted(p.name for p in tmp_path.iterdir()) == (["step.h5"] if existing else [])
