@@ -14,7 +14,8 @@ bytes, so a renamed copy is the same measurement). A model version is
 identified by the SHA-256 of its model file's text and of the effects
 applied: comparing the same version again updates its entry in place, a new
 version is appended with the next version number. The archive is written
-atomically (temporary file, then rename).
+atomically (temporary file, then rename). Its figure is
+:func:`flexsim.plots.history.figure`.
 """
 
 from __future__ import annotations
@@ -131,34 +132,6 @@ def entries(path: str | os.PathLike, measurement_path: str | os.PathLike) -> lis
     data = load(path)
     group = data["measurements"].get(file_digest(measurement_path))
     return list(group["entries"]) if group else []
-
-
-def figure(entries: list[dict], title: str = ""):
-    """Error against model version: RMS error / noise per channel (log scale), one point per version."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7.5, 4.2))
-    fig.subplots_adjust(left=0.11, right=0.97, top=0.92, bottom=0.2)
-    ax = fig.add_subplot(1, 1, 1)
-    versions = [e["version"] for e in entries]
-    channels = sorted({c for e in entries for c in e["errors"]})
-    for c in channels:
-        ys = [e["errors"].get(c, {}).get("error_noise", float("nan")) for e in entries]
-        ax.plot(versions, ys, "o-", label=c)
-    ax.axhline(1.0, color="0.3", lw=1, ls="--", label="noise level")
-    ax.set_yscale("log")
-    ax.set_xlabel("model version")
-    ax.set_ylabel("RMS residual / noise_std")
-    ax.set_xticks(versions)
-    labels = []
-    for e in entries:
-        names = "+".join(x["name"].replace("parameter:", "") for x in e["effects"]) or "nominal"
-        labels.append(f"{e['version']}\n{names}")
-    ax.set_xticklabels(labels, fontsize=7)
-    ax.legend(fontsize=8)
-    ax.set_title(title or "comparison history: error against model version", fontsize=10)
-    ax.grid(True, which="both", alpha=0.3)
-    return fig
 
 
 def markdown(entries: list[dict]) -> str:

@@ -356,7 +356,7 @@ def write_compare_report(comparison, measurement, directory: str | os.PathLike, 
     directory.mkdir(parents=True, exist_ok=True)
     figures = write_compare_figures(comparison, measurement, directory)
     if entries:
-        from flexsim.files import history
+        from flexsim.plots import history
 
         _save(history.figure(entries), directory / "history.png")
     write_json(comparison.to_dict(), directory / "comparison.json")
@@ -445,7 +445,7 @@ def write_diagnose_report(diagnosis, measurement, directory: str | os.PathLike, 
             _save(winner_figure(diagnosis.nominal.channels[name], ch, diagnosis.final.time,
                                 diagnosis.winner.candidate.label, diagnosis.split_time), directory / f"winner_{name}.png")
     if entries:
-        from flexsim.files import history
+        from flexsim.plots import history
 
         _save(history.figure(entries), directory / "history.png")
     data = diagnosis.to_dict()

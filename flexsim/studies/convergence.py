@@ -6,11 +6,17 @@ from dataclasses import replace
 
 import numpy as np
 
-from flexsim.linear import modal
-from flexsim.files import modelfile
-from flexsim.model.arms import ARMS
 from flexsim.errors import FlexsimError
+from flexsim.exact import closed_loop_response, open_loop_response
+from flexsim.files import modelfile
+from flexsim.files import scenario as scenario_mod
+from flexsim.linear import modal
+from flexsim.linear import poles as loop
+from flexsim.model.arms import ARMS
+from flexsim.model.arms.constrained_single_link import exact_parameters
+from flexsim.simulate import runner
 from flexsim.simulate.driver import simulate
+from flexsim.simulate.signals import Exponentials
 
 #: mesh levels of the frequency study (issue 2)
 ELEMENT_LEVELS = (2, 4, 8, 16, 32, 64)
@@ -94,8 +100,6 @@ def time_study(
     The FE mesh is the spec's; errors are compared on the grid of the
     coarsest step and given relative to each signal's peak.
     """
-    from flexsim.exact import open_loop_response
-
     arm = _arm_with_exact(spec)
     tau = smooth_torque(amplitude, rise)
     coarse = max(steps)
@@ -134,12 +138,6 @@ def loop_study(sc, levels=LOOP_LEVELS, output_dt: float = 1e-3) -> dict:
     response (flexsim.exact.closed_loop_response) on a common output grid,
     and the relative error of the first poles against the roots of eq. 56.
     """
-    from flexsim.linear import poles as loop
-    from flexsim.simulate import runner
-    from flexsim.model.arms.constrained_single_link import exact_parameters
-    from flexsim.exact import closed_loop_response
-    from flexsim.simulate.signals import Exponentials
-
     loop.require_liu(sc)
     ref = sc.inputs.get("contact_force_reference", {})
     if ref.get("type") != "exponentials":
@@ -178,7 +176,5 @@ def loop_study(sc, levels=LOOP_LEVELS, output_dt: float = 1e-3) -> dict:
 
 def scenario_with(sc, overrides: dict):
     """The scenario re-read with ``--set`` style overrides added."""
-    from flexsim.files import scenario as scenario_mod
-
     merged = {**sc.overrides, **overrides}
     return scenario_mod.load(sc.path, merged) if sc.path else sc
