@@ -9,9 +9,7 @@ from pathlib import Path
 from flexsim.cli.common import print_json
 from flexsim.errors import FlexsimError
 from flexsim.files import history, measurement, modelfile
-from flexsim.judge.compare import compare_spec
 from flexsim.model.effects import load_user_effects
-from flexsim.plots.report import write_compare_report
 
 
 def add_parser(sub) -> None:
@@ -88,6 +86,11 @@ def record_history(comparison, spec, measurement_path: str, report_dir: Path, co
 
 
 def run(args) -> int:
+    # lazy: the judge and the report pull in scipy.signal and scipy.stats (about half the start-up time of
+    # the command line); only compare and diagnose need them, so the other commands start without them
+    from flexsim.judge.compare import compare_spec
+    from flexsim.plots.report import write_compare_report
+
     progress = Progress(enabled=not args.quiet)
     spec, meas = load_inputs(args)
     comparison, _ = compare_spec(spec, meas, refine=not args.no_refine, modes=not args.no_modes, progress=progress)

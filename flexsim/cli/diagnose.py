@@ -7,10 +7,8 @@ from pathlib import Path
 from flexsim.cli.common import print_json
 from flexsim.cli.compare import Progress, load_inputs, record_history
 from flexsim.errors import FlexsimError
-from flexsim.files import modelfile
-from flexsim.judge.diagnose import applied_model_text, diagnose
+from flexsim.files import applied, modelfile
 from flexsim.model.effects import EFFECTS
-from flexsim.plots.report import write_diagnose_report
 
 
 def add_parser(sub) -> None:
@@ -43,12 +41,11 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def default_applied_path(model_path: str, effect: str) -> Path:
-    path = Path(model_path)
-    return path.with_name(f"{path.stem}+{effect.replace(':', '_')}.toml")
-
-
 def run(args) -> int:
+    # lazy, as in flexsim.cli.compare: scipy.signal and scipy.stats are needed by compare and diagnose only
+    from flexsim.judge.diagnose import applied_model_text, diagnose
+    from flexsim.plots.report import write_diagnose_report
+
     progress = Progress(enabled=not args.quiet)
     spec, meas = load_inputs(args)
     names = None
@@ -66,11 +63,9 @@ def run(args) -> int:
         if diagnosis.winner is None:
             progress(f"--apply: nothing written (verdict {diagnosis.verdict!r})")
         else:
-            target = Path(args.apply) if args.apply else default_applied_path(args.model, diagnosis.winner.candidate.name)
+            target = Path(args.apply) if args.apply else applied.default_path(args.model, diagnosis.winner.candidate.name)
             text = applied_model_text(spec, diagnosis.winner, args.measurement, name=target.stem, target=target)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_text(text, encoding="utf-8")
-            modelfile.build(modelfile.load(target))  # the file it wrote must load and build
+            applied.write_model_text(text, target)
             applied_path = str(target)
             progress(f"wrote {target}: {spec.name} with {diagnosis.winner.candidate.label}")
     if args.output:

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from flexsim.files import archive
-from flexsim.plots import runs as plotting
 from flexsim.errors import FlexsimError
+from flexsim.files import archive
 
 
 def add_parser(sub) -> None:
@@ -31,6 +30,9 @@ def output_path(archives: list[str], output: str | None) -> Path:
 
 
 def run(args) -> int:
+    # lazy: matplotlib is needed by the commands that draw only, so the others start without it
+    from flexsim.plots import runs as plotting
+
     path = output_path(args.archives, args.output)
     loaded = [archive.load(name) for name in args.archives]
     plotting.plot_archives(loaded, path, title=args.title)

@@ -19,7 +19,6 @@ from flexsim.cli.common import parse_assignments
 from flexsim.cli.modes import parse_configuration
 from flexsim.errors import FlexsimError
 from flexsim.files.targets import arm_of
-from flexsim.plots import sweep as sweep_figure
 from flexsim.studies import sweep as sweep_mod
 
 
@@ -75,6 +74,9 @@ def run(args) -> int:
     state = sweep_mod.run(sw, out, jobs=args.jobs, scheduler=args.scheduler, overwrite=args.overwrite, progress=progress)
     print(f"archive: {out}  ({int(state.done.sum())} points, {time.perf_counter() - t0:.2f} s wall)")
     if not args.no_plot:
+        # lazy: matplotlib is needed by the commands that draw only, so the others start without it
+        from flexsim.plots import sweep as sweep_figure
+
         png = sweep_figure.plot(state, out.with_suffix(".png"), args.plot)
         print(f"figure: {png}")
     for i in state.failed:
