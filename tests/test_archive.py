@@ -10,11 +10,12 @@ import h5py
 import numpy as np
 import pytest
 
-from flexsim.files import archive, measurement
-from flexsim.files.archive import writer
 from flexsim.cli import export, info
 from flexsim.errors import ArchiveError, FlexsimError
+from flexsim.files import archive, measurement, modelfile
+from flexsim.files.archive import writer
 from flexsim.result import Result
+from flexsim.simulate import driver as simulate
 
 # Entries that differ between two writes of the same result (docs/archive.md, "Determinism").
 TIMING = {("/", "created"), ("/provenance", "wall_time")}
@@ -117,9 +118,6 @@ def test_archive_attributes_and_layout(written):
 
 
 def test_simulated_run_round_trips(tmp_path, liu_model_path):
-    from flexsim.files import modelfile
-    from flexsim.simulate import driver as simulate
-
     spec = modelfile.load(liu_model_path).with_overrides({"mesh.elements": 4})
     model = modelfile.build(spec)
     result = simulate.simulate(model, {"hub_torque": lambda t: 0.05 * np.minimum(t, 0.05)}, 0.1, 0.001, keep_states=True)

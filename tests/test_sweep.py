@@ -131,7 +131,7 @@ def test_local_processes_equal_in_process(tmp_path):
 
 def test_dask_equals_local(tmp_path):
     pytest.importorskip("distributed", reason="dask.distributed not installed (pip install 'flexsim[dask]')")
-    from distributed import LocalCluster
+    from distributed import LocalCluster  # lazy: dask.distributed is optional; the test is skipped without it
 
     # the FE model (16 Hermite elements per link, n2 = 66), 9 points; both run one BLAS thread per worker
     sw = sweep.plan(MODEL, ("tip1.mass", "tip2.mass"), np.geomspace(0.1, 100, 9), spacing="log", per="link1.mass",
