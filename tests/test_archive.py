@@ -10,10 +10,12 @@ import h5py
 import numpy as np
 import pytest
 
-from flexsim.files import archive, measurement
 from flexsim.cli import export, info
 from flexsim.errors import ArchiveError, FlexsimError
+from flexsim.files import archive, measurement, modelfile
+from flexsim.files.archive import writer
 from flexsim.result import Result
+from flexsim.simulate import driver as simulate
 
 # Entries that differ between two writes of the same result (docs/archive.md, "Determinism").
 TIMING = {("/", "created"), ("/provenance", "wall_time")}
@@ -116,9 +118,6 @@ def test_archive_attributes_and_layout(written):
 
 
 def test_simulated_run_round_trips(tmp_path, liu_model_path):
-    from flexsim.files import modelfile
-    from flexsim.simulate import driver as simulate
-
     spec = modelfile.load(liu_model_path).with_overrides({"mesh.elements": 4})
     model = modelfile.build(spec)
     result = simulate.simulate(model, {"hub_torque": lambda t: 0.05 * np.minimum(t, 0.05)}, 0.1, 0.001, keep_states=True)
@@ -163,7 +162,7 @@ def test_two_writes_are_equal_apart_from_timestamps(tmp_path):
 
 def test_same_result_same_second_gives_the_same_bytes(tmp_path, monkeypatch):
     # stronger than the content check above: nothing in the file is random or timestamped but `created`
-    monkeypatch.setattr(archive, "_utc_now", lambda: "2016-04-01T00:00:00Z")
+    monkeypatch.setattr(writer, "_utc_now", lambda: "2016-04-01T00:00:00Z")
     result = make_result()
     files = []
     for sub in ("a", "b"):
@@ -237,7 +236,7 @@ def test_failure_in_the_middle_leaves_no_file_and_no_temp(tmp_path, monkeypatch,
         assert archive.temporary_path(target).exists()  # we really are in the middle of writing
         raise exc
 
-    monkeypatch.setattr(archive, "_write_fields", explode)
+    monkeypatch.setattr(writer, "_write_fields", explode)
     with pytest.raises(type(exc)):
         archive.write(make_result(), target)
     assert sorted(p.name for p in tmp_path.iterdir()) == (["step.h5"] if existing else [])

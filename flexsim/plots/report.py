@@ -37,6 +37,7 @@ from scipy import signal as sps
 
 from flexsim import __version__
 from flexsim.files import history
+from flexsim.plots.history import figure as history_figure
 from flexsim.judge.verdict import criteria_text
 
 
@@ -356,7 +357,7 @@ def write_compare_report(comparison, measurement, directory: str | os.PathLike, 
     directory.mkdir(parents=True, exist_ok=True)
     figures = write_compare_figures(comparison, measurement, directory)
     if entries:
-        _save(history.figure(entries), directory / "history.png")
+        _save(history_figure(entries), directory / "history.png")
     write_json(comparison.to_dict(), directory / "comparison.json")
     path = directory / "summary.md"
     path.write_text(compare_markdown(comparison, figures, entries, archive), encoding="utf-8")
@@ -441,7 +442,7 @@ def write_diagnose_report(diagnosis, measurement, directory: str | os.PathLike, 
             _save(winner_figure(diagnosis.nominal.channels[name], ch, diagnosis.final.time,
                                 diagnosis.winner.candidate.label, diagnosis.split_time), directory / f"winner_{name}.png")
     if entries:
-        _save(history.figure(entries), directory / "history.png")
+        _save(history_figure(entries), directory / "history.png")
     data = diagnosis.to_dict()
     data["details"]["nominal_comparison"] = diagnosis.nominal.to_dict()
     if diagnosis.final is not None:
