@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from flexsim.model.elements import beam_mass, beam_stiffness
+from flexsim.model.elements import beam_mass, beam_stiffness, point_inertia
 from flexsim.model.mesh import BeamMesh
 
 
@@ -64,8 +64,6 @@ def add_point_inertia(M: sp.spmatrix, node: int, mass: float = 0.0, rotary_inert
     The body sits on the node's deflection DOF (mass) and slope DOF (rotary
     inertia); its centre of mass is at the node.
     """
-    from flexsim.model.elements import point_inertia
-
     inertia = point_inertia(mass, rotary_inertia)
     dofs = [deflection_dof(node), slope_dof(node)]
     M = M.tolil(copy=True)
