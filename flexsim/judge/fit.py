@@ -206,6 +206,7 @@ def fit_parameters(problem: Problem, candidate: Candidate, model0: Model, stops:
 
 
 def channel_ratio(residual: np.ndarray) -> np.ndarray:
+    """RMS over samples of each channel of a residual in noise units, shape (n_outputs,)."""
     return np.sqrt(np.mean(residual**2, axis=0))
 
 

@@ -26,6 +26,7 @@ def criteria_text() -> str:
 
 
 def format_parameters(fit: CandidateFit) -> str:
+    """'name = value ± uncertainty unit' of every fitted parameter."""
     parts = []
     for p in fit.candidate.effect.parameters:
         if p.name in fit.parameters:
@@ -36,6 +37,7 @@ def format_parameters(fit: CandidateFit) -> str:
 
 
 def evidence(fit: CandidateFit, nominal: Comparison, heldout0: dict, t_split: float, final: Comparison | None) -> str:
+    """What a fit explains: held-out error before and after, bounds hit, bands and modes explained, the signature."""
     if fit.failure:
         return f"could not be fitted: {fit.failure}"
     chans = "; ".join(f"{c} {heldout0[c]:.3g} -> {fit.heldout.get(c, float('nan')):.3g}" for c in heldout0)
@@ -63,6 +65,7 @@ def evidence(fit: CandidateFit, nominal: Comparison, heldout0: dict, t_split: fl
 
 
 def residual_description(comparison: Comparison) -> str:
+    """The channels off the noise, worst first: where in time and frequency, whiteness."""
     parts = []
     for c in sorted(comparison.channels.values(), key=lambda c: -c.error_noise):
         if c.matches:
@@ -79,6 +82,7 @@ def residual_description(comparison: Comparison) -> str:
 
 
 def describe(verdict: str, best: CandidateFit | None, nominal: Comparison, heldout0: dict, fits) -> str:
+    """Why the verdict (:func:`criteria_text`), in a few sentences; for 'unexplained', what the residual looks like."""
     if verdict == "none":
         text = (f"nothing is missing: the nominal model matches every channel to within {NOISE_MATCH} noise_std ("
                 + ", ".join(f"{c.name} {c.error_noise:.3g}" for c in nominal.channels.values()) + ")")
