@@ -7,7 +7,8 @@ import warnings
 import numpy as np
 import pytest
 
-from flexsim.linear import poles as loop, statespace
+from flexsim.linear import statespace
+from flexsim.studies import poles as loop
 from flexsim.simulate import runner
 from flexsim.studies import convergence
 from flexsim.files import scenario

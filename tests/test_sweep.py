@@ -12,6 +12,7 @@ from flexsim.studies import sweep, sweep_point
 from flexsim.model.arms import two_link
 from flexsim.cli import sweep as sweep_cmd
 from flexsim.plots import sweep as sweep_figure
+from flexsim import pool
 from flexsim.errors import FlexsimError
 
 from conftest import MODELS, REPO
@@ -148,7 +149,7 @@ def test_dask_equals_local(tmp_path):
 
 def test_unreachable_scheduler(tmp_path, monkeypatch):
     pytest.importorskip("distributed", reason="dask.distributed not installed")
-    monkeypatch.setattr(sweep, "CONNECT_TIMEOUT", "1s")
+    monkeypatch.setattr(pool, "CONNECT_TIMEOUT", "1s")  # the one worker pool connects to the scheduler
     with pytest.raises(FlexsimError, match="cannot connect to the Dask scheduler"):
         sweep.run(fig2(values=(1.0,)), tmp_path / "x.h5", scheduler="tcp://127.0.0.1:1")
 

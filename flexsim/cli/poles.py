@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexsim.linear import poles as loop
+from flexsim.studies import poles as loop
 from flexsim.files import scenario
 from flexsim.cli.common import parse_assignments, print_json
 

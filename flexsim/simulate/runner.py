@@ -9,7 +9,7 @@ controller (its parameters checked once, by their declarations) closed into the
 model for the custom integrator or handed as an object to a backend, the
 initial state and the solver settings. :func:`execute` runs that value with
 :func:`flexsim.simulate.driver.simulate` or hands it to the exudyn backend.
-:mod:`flexsim.linear.poles` reads the closed loop of the same value.
+:mod:`flexsim.studies.poles` reads the closed loop of the same value.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from flexsim.exact import closed_loop_response, open_loop_response
 from flexsim.files import modelfile
 from flexsim.files import scenario as scenario_mod
 from flexsim.linear import modal
-from flexsim.linear import poles as loop
+from flexsim.studies import poles as loop
 from flexsim.model.arms import ARMS
 from flexsim.model.arms.constrained_single_link import exact_parameters
 from flexsim.simulate import runner
