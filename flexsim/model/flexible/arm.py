@@ -1,0 +1,336 @@
+"""Equations of motion of the planar two-link flexible arm at large rigid motion: M(q) q'' + h(q, q') + K q = B τ.
+
+The floating-frame formulation of Damaren (1998, eqs. 13-23), which
+:mod:`flexsim.model.arms.two_link` linearizes, kept nonlinear. Each link n is
+an inextensible, unshearable Euler-Bernoulli link (the elastica) clamped in its
+root frame F_n (origin o_n, angle α_n); its tangent turns by φ(x) = ψ'(x) e_n
+from the frame, so that a material point at arc length x sits at
+
+    p = o_n + R(α_n) r(x),   r(x) = ∫_0^x (cos φ, sin φ) dξ
+
+(:mod:`flexsim.model.flexible.links`), and its curvature is φ' = ψ'' e_n: the
+strain energy ½ e^T K e is exact at any deflection. α_1 = θ1, o_1 = 0; o_2 is
+the tip of link 1 and α_2 = θ1 + φ1(ℓ1) + θ2 (θ2 is the motor-2 encoder angle
+from the link-1 tip body, ``shared/formats/measurement.md``).
+Tip bodies (m_tn, J_tn) sit at the link tips and turn with the tip tangent;
+the rotors (m_rn, J_rn) turn with F_n; m_r2 sits at o_2.
+
+Coordinates q = (θ1, θ2, e_1, e_2). The generalized inertia forces are formed
+by the principle of virtual power (Kane's equations; Kane & Levinson,
+*Dynamics: Theory and Applications*, 1985, ch. 6) from the exact
+accelerations of the quadrature points and bodies, in each link's own frame,
+
+    ã = R(α)^T ö + α'' S r − α'² r + 2 α' S r' + r'',   S = [[0, −1], [1, 0]],
+
+and projected back link by link (link 2's resultant force acts on link 1's tip,
+its moment on α_2): Q_inertia = M(q) q'' + h(q, q'), with M(q) = ∂Q/∂q''
+(the same forces at q' = 0 against unit accelerations) and h the quadratic
+velocity terms. The joint torques do the virtual work τ1 δθ1 + τ2 δθ2
+(τ2 acts on rotor 2 and, reacting, on the tip body of link 1), so B = [I 0]^T.
+
+Geometric terms (:class:`Terms`), switchable so that their effect can be measured
+(``benchmarks/two_link_nonlinear.py``):
+
+``geometry``
+    ``"exact"``: (cos φ, sin φ) as above; ``"quadratic"``: (1 − φ²/2, φ), the
+    second-order foreshortening s = ½∫w'² with w = ∫φ (the centrifugal stiffening
+    of Kane, Ryan & Banerjee 1987); ``"linear"``: (1, φ), no foreshortening.
+``coriolis``
+    2 α' S r': the Coriolis acceleration of the elastic velocity in the turning frame.
+
+Outputs: joint_angle_n = θ_n; tip_x, tip_y = the link-2 tip in the base frame;
+root_moment_n = the bending moment at the root of link n, the reaction of its
+clamp, τ_n − J_rn α_n'' by the rotor's equation of rotation (as the linear
+model in :mod:`flexsim.model.arms.two_link`), read from accelerations.
+
+References
+----------
+C. J. Damaren, "Modal properties and control system design for two-link
+flexible manipulators", Int. J. Robotics Research 17(6), 1998, pp. 667-678.
+T. R. Kane, R. R. Ryan, A. K. Banerjee, "Dynamics of a cantilever beam attached
+to a moving base", J. Guidance, Control and Dynamics 10(2), 1987, pp. 139-151.
+S. S. Antman, *Nonlinear Problems of Elasticity*, 2nd ed., Springer, 2005, ch. 4.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as la
+
+from flexsim.model import kinematics
+from flexsim.model.flexible.links import LinkModes, link_modes
+
+#: output channels with units (shared/formats/measurement.md)
+CHANNELS = {"joint_angle_1": "rad", "joint_angle_2": "rad", "tip_x": "m", "tip_y": "m",
+            "root_moment_1": "N m", "root_moment_2": "N m"}
+
+
+#: kinematics of the link's tangent (module docstring)
+GEOMETRIES = ("exact", "quadratic", "linear")
+
+
+@dataclass(frozen=True)
+class Terms:
+    """Geometric terms kept in the equations (module docstring)."""
+
+    #: ``"exact"``, ``"quadratic"`` (second-order foreshortening) or ``"linear"`` (none)
+    geometry: str = "exact"
+    #: Coriolis acceleration 2 α' S r' of the elastic velocity
+    coriolis: bool = True
+
+    def __post_init__(self) -> None:
+        if self.geometry not in GEOMETRIES:
+            raise ValueError(f"geometry must be one of {GEOMETRIES}; got {self.geometry!r}")
+
+
+def _rotate(angle, v):
+    """R(angle) v for angle shape (b,) and v shape (b, 2)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
+
+
+class TwoLinkArm:
+    """The nonlinear two-link arm (module docstring); build with :func:`two_link_arm`.
+
+    Both links' quadrature points (and, last of each link, its tip with the tip
+    body's mass) are stacked in one set of arrays, so that one evaluation is a
+    few dozen array operations for any batch of states.
+
+    Attributes
+    ----------
+    params
+        Parameters by dotted name [SI].
+    links
+        The two :class:`~flexsim.model.flexible.links.LinkModes`.
+    terms
+        The geometric :class:`Terms` kept.
+    n
+        Number of coordinates, 2 + n_1 + n_2.
+    K
+        Stiffness matrix blockdiag(0, K_ee1, K_ee2) of the linear curvature, shape (n, n).
+    kelvin_voigt
+        c_kv [s]: bending damping moment EI c_kv κ' (C = c_kv K).
+    """
+
+    def __init__(self, params: dict[str, float], links: tuple[LinkModes, LinkModes], terms: Terms = Terms(),
+                 kelvin_voigt: float = 0.0) -> None:
+        props = kinematics.TwoLinkProperties.from_params(params)
+        self.params, self.props, self.terms, self.links = dict(params), props, terms, links
+        self.kelvin_voigt = float(kelvin_voigt)
+        n1, n2 = links[0].n, links[1].n
+        self.n = 2 + n1 + n2
+        self.e1 = slice(2, 2 + n1)
+        self.e2 = slice(2 + n1, self.n)
+        k1, k2 = links[0].x.size + 1, links[1].x.size + 1
+        self.k1 = k1
+        self.tip1, self.tip2 = k1 - 1, k1 + k2 - 1
+        # rotor 2's mass sits at the tip of link 1 with the tip body (same point)
+        tips = (props.tip_mass[0] + props.rotor_mass[1], props.tip_mass[1])
+        self.mass = np.concatenate([np.append(L.point_mass, m) for L, m in zip(links, tips)])
+        self.fine_dpsi = la.block_diag(*(L.fine_dpsi for L in links))  # φ at the sub-points, (j, ne)
+        self.integration = la.block_diag(*(L.integration for L in links))  # (k, j)
+        self.Phi = la.block_diag(*(L.Phi[None] for L in links)).T  # (ne, 2)
+        if links[0].x.size != links[1].x.size or links[0].length != links[1].length:
+            self._structured = False  # the dense integration matrix
+        else:
+            self._structured = True
+            self._E = links[0].x.size // links[0].partial_weights.shape[0]
+            self._wh = np.stack([L.whole_weights for L in links])[:, None, :]  # (2, 1, 3)
+            self._wp = np.stack([L.partial_weights for L in links])[:, None, :, :]  # (2, 1, points, 3)
+        self.link_of_point = np.repeat([0, 1], [k1, k2])
+        self.K = np.zeros((self.n, self.n))
+        self.K[self.e1, self.e1] = links[0].K_ee
+        self.K[self.e2, self.e2] = links[1].K_ee
+
+    # ----- pieces ------------------------------------------------------------------------
+    def _integrate(self, g):
+        """Σ_j C_kj g_j: the integrals of g (m, j) from the roots to every point, shape (m, k).
+
+        Structured as the dense C (links.py): whole elements by a cumulative sum, then the
+        part of each point's own element."""
+        if not self._structured:
+            return g @ self.integration.T
+        m, E, (P, _) = g.shape[0], self._E, self._wp.shape[2:]
+        G = g.reshape(m, 2, E, 3 + 3 * P)
+        whole = (G[..., :3] * self._wh).sum(axis=-1)  # (m, 2, E)
+        partial = (G[..., 3:].reshape(m, 2, E, P, 3) * self._wp).sum(axis=-1)  # (m, 2, E, P)
+        nodes = np.cumsum(whole, axis=-1)
+        start = np.concatenate([np.zeros((m, 2, 1)), nodes[..., :-1]], axis=-1)
+        points = (start[..., None] + partial).reshape(m, 2, E * P)
+        return np.concatenate([points, nodes[..., -1:]], axis=-1).reshape(m, -1)
+
+    def _integrate_adjoint(self, f):
+        """Σ_k f_k C_kj: forces at the points carried to the sub-points, shape (m, j) for f (m, k)."""
+        if not self._structured:
+            return f @ self.integration
+        m, E, (P, _) = f.shape[0], self._E, self._wp.shape[2:]
+        f = f.reshape(m, 2, E * P + 1)
+        fp = f[..., :-1].reshape(m, 2, E, P)
+        per_element = fp.sum(axis=-1)
+        tail = np.cumsum(per_element[..., ::-1], axis=-1)[..., ::-1] - per_element + f[..., -1:]
+        whole = tail[..., None] * self._wh
+        partial = (fp[..., None] * self._wp).reshape(m, 2, E, 3 * P)
+        return np.concatenate([whole, partial], axis=-1).reshape(m, -1)
+
+    def _tangent(self, phi):
+        """(X, Y) of the tangent at angles φ and their first and second derivatives in φ."""
+        g = self.terms.geometry
+        if g == "exact":
+            c, s = np.cos(phi), np.sin(phi)
+            return c, s, -s, c, -c, -s
+        one, zero = np.ones_like(phi), np.zeros_like(phi)
+        if g == "quadratic":
+            return 1.0 - 0.5 * phi * phi, phi, -phi, one, -one, zero
+        return one, phi, zero, one, zero, zero
+
+    def _inertia(self, q, v, a):
+        """Generalized inertia forces, the point forces (b, k) in the link frames, and dX/dφ, dY/dφ."""
+        q, v, a = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a))
+        b = q.shape[0]
+        J_r1, J_r2 = self.props.rotor_inertia
+        J_t1, J_t2 = self.props.tip_inertia
+        E3 = np.concatenate([q[:, 2:], v[:, 2:], a[:, 2:]])  # (3b, ne): e, e', e''
+        D = E3 @ self.fine_dpsi.T
+        p, dp, ddp = D[:b], D[b:2 * b], D[2 * b:]  # φ, φ', φ'' at the sub-points
+        X, Y, X1, Y1, X2, Y2 = self._tangent(p)
+        dp2 = dp * dp
+        R = self._integrate(np.concatenate([X, Y, X1 * dp, Y1 * dp, X1 * ddp + X2 * dp2, Y1 * ddp + Y2 * dp2]))
+        rx, ry, drx, dry, ddrx, ddry = (R[i * b:(i + 1) * b] for i in range(6))
+        tip = E3 @ self.Phi  # φ(ℓ) of both links, and rates
+        phi, dphi, ddphi = tip[:b], tip[b:2 * b], tip[2 * b:]
+        # frame rates: α1 = θ1, α2 = θ1 + φ1 + θ2
+        om = np.stack([v[:, 0], v[:, 0] + dphi[:, 0] + v[:, 1]], axis=-1)
+        al = np.stack([a[:, 0], a[:, 0] + ddphi[:, 0] + a[:, 1]], axis=-1)
+        om_k, al_k = om[:, self.link_of_point], al[:, self.link_of_point]
+        cor = 2.0 * om_k if self.terms.coriolis else 0.0
+        om2 = om_k * om_k
+        # ã = α'' S r − α'² r + 2 α' S r' + r''  (S r = (−r_y, r_x))
+        ax = -al_k * ry - om2 * rx - cor * dry + ddrx
+        ay = al_k * rx - om2 * ry + cor * drx + ddry
+        # origin of link 2: the tip of link 1, its acceleration turned into F_2 by −γ = −(φ1 + θ2)
+        gamma = phi[:, 0] + q[:, 1]
+        c, sn = np.cos(gamma), np.sin(gamma)
+        t1x, t1y = ax[:, self.tip1].copy(), ay[:, self.tip1].copy()
+        k1 = self.k1
+        ax[:, k1:] += (c * t1x + sn * t1y)[:, None]
+        ay[:, k1:] += (-sn * t1x + c * t1y)[:, None]
+        fx, fy = self.mass * ax, self.mass * ay
+        F2x, F2y = fx[:, k1:].sum(axis=1), fy[:, k1:].sum(axis=1)
+        torque_t2 = J_t2 * (al[:, 1] + ddphi[:, 1])
+        M2 = (rx[:, k1:] * fy[:, k1:] - ry[:, k1:] * fx[:, k1:]).sum(axis=1) + torque_t2 + J_r2 * al[:, 1]
+        # link 2's resultant acts on the tip of link 1 (in F_1: turned by +γ)
+        fx[:, self.tip1] += c * F2x - sn * F2y
+        fy[:, self.tip1] += sn * F2x + c * F2y
+        torque_t1 = J_t1 * (a[:, 0] + ddphi[:, 0])
+        M1 = (rx[:, :k1] * fy[:, :k1] - ry[:, :k1] * fx[:, :k1]).sum(axis=1) + torque_t1 + J_r1 * a[:, 0]
+        Q = np.empty_like(q)
+        Q[:, 0] = M1 + M2
+        Q[:, 1] = M2
+        Fx, Fy = np.split(self._integrate_adjoint(np.concatenate([fx, fy])), 2)  # forces carried to the sub-points
+        Q[:, 2:] = (Fx * X1 + Fy * Y1) @ self.fine_dpsi + np.stack([torque_t1 + M2, torque_t2], axis=-1) @ self.Phi.T
+        return Q, Fx * X2 + Fy * Y2
+
+    # ----- the equations -----------------------------------------------------------------
+    def inertia(self, q, v, a) -> np.ndarray:
+        """Generalized inertia forces M(q) a + h(q, v) [N m, N], shape (b, n) for q, v, a shape (b, n)."""
+        return self._inertia(q, v, a)[0]
+
+    def elastic(self, q, v) -> np.ndarray:
+        """Generalized elastic and Kelvin-Voigt forces K q + C v (exact for the elastica), shape (b, n)."""
+        q, v = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v))
+        Q = q @ self.K.T
+        if self.kelvin_voigt:
+            Q += self.kelvin_voigt * (v @ self.K.T)
+        return Q
+
+    def tangent_stiffness(self, q) -> np.ndarray:
+        """∂(∂U/∂q)/∂q = K [N/m, N, N m], shape (n, n)."""
+        return self.K
+
+    def geometric_stiffness(self, q, v, a) -> np.ndarray:
+        """Σ_j (F_j · ∂²r/∂φ²) ψ'(ξ_j) ψ'(ξ_j)^T: the stiffness of the inertia forces carried along
+        the link through its tangent (the part of ∂Q_inertia/∂q that grows with the mode number),
+        shape (n, n); for the Newton matrix."""
+        _, g = self._inertia(q, v, a)
+        Kg = np.zeros((self.n, self.n))
+        D = self.fine_dpsi
+        Kg[2:, 2:] = (g[0] * D.T) @ D
+        return Kg
+
+    def damping(self) -> np.ndarray:
+        """Kelvin-Voigt damping matrix c_kv K, shape (n, n)."""
+        return self.kelvin_voigt * self.K
+
+    def residual(self, q, v, a, tau) -> np.ndarray:
+        """M(q) a + h(q, v) + ∂U/∂q + C v − B τ, shape (b, n); τ shape (b, 2) [N m]."""
+        R = self._inertia(q, v, a)[0] + self.elastic(q, v)
+        R[:, :2] -= np.atleast_2d(tau)
+        return R
+
+    def mass_matrix(self, q) -> np.ndarray:
+        """M(q) [kg, kg m, kg m²], shape (n, n): the inertia forces at q' = 0 against unit accelerations."""
+        q = np.asarray(q, dtype=float).reshape(1, -1)
+        eye = np.eye(self.n)
+        M = self._inertia(np.repeat(q, self.n, axis=0), np.zeros((self.n, self.n)), eye)[0].T
+        return 0.5 * (M + M.T)
+
+    # ----- outputs -----------------------------------------------------------------------
+    def joint_frame_accelerations(self, q, v, a) -> np.ndarray:
+        """(α1'', α2'') [rad/s²] of the link root frames, shape (b, 2)."""
+        q, a = np.atleast_2d(q), np.atleast_2d(a)
+        return np.stack([a[:, 0], a[:, 0] + a[:, 2:] @ self.Phi[:, 0] + a[:, 1]], axis=-1)
+
+    def tip_position(self, q) -> np.ndarray:
+        """End-effector position (x, y) [m] in the base frame, shape (b, 2)."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        X, Y, *_ = self._tangent(q[:, 2:] @ self.fine_dpsi.T)
+        Rx, Ry = np.split(self._integrate(np.concatenate([X, Y])), 2)
+        r = np.stack([Rx[:, [self.tip1, self.tip2]], Ry[:, [self.tip1, self.tip2]]], axis=-1)  # (b, tip, 2)
+        phi1 = q[:, 2:] @ self.Phi[:, 0]
+        return _rotate(q[:, 0], r[:, 0]) + _rotate(q[:, 0] + phi1 + q[:, 1], r[:, 1])
+
+    def outputs(self, q, v, a, tau) -> dict[str, np.ndarray]:
+        """The :data:`CHANNELS` at states q, v, a under torques τ, each shape (b,)."""
+        q = np.atleast_2d(q)
+        tau = np.atleast_2d(tau)
+        tip = self.tip_position(q)
+        alpha = self.joint_frame_accelerations(q, v, a)
+        J_r = self.props.rotor_inertia
+        return {"joint_angle_1": q[:, 0], "joint_angle_2": q[:, 1], "tip_x": tip[:, 0], "tip_y": tip[:, 1],
+                "root_moment_1": tau[:, 0] - J_r[0] * alpha[:, 0], "root_moment_2": tau[:, 1] - J_r[1] * alpha[:, 1]}
+
+    def energy(self, q, v) -> tuple[np.ndarray, np.ndarray]:
+        """Kinetic ½ v^T M(q) v and strain energy ½ q^T K q [J] of each state, shapes (b,)."""
+        q, v = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v))
+        T = np.array([0.5 * vi @ self.mass_matrix(qi) @ vi for qi, vi in zip(q, v)])
+        return T, 0.5 * np.einsum("bi,ij,bj->b", q, self.K, q)
+
+
+def two_link_arm(params: dict[str, float], elements: int = 16, modes: int | None = 8, terms: Terms = Terms(),
+                 kelvin_voigt: float = 0.0, points: int = 4) -> TwoLinkArm:
+    """Build the nonlinear two-link arm.
+
+    Parameters
+    ----------
+    params
+        Two-link parameters by dotted name (``models/damaren1998.toml``) [SI].
+    elements
+        Hermite elements of each link's mesh.
+    modes
+        Component modes kept per link (:func:`flexsim.model.flexible.links.link_modes`); None keeps
+        every nodal DOF.
+    terms
+        Geometric terms kept.
+    kelvin_voigt
+        Bending damping c_kv [s] (0: undamped).
+    points
+        Gauss points per element for the link inertia.
+    """
+    props = kinematics.TwoLinkProperties.from_params(params)
+    tip_mass = (props.tip_mass[0] + props.rotor_mass[1], props.tip_mass[1])
+    tip_inertia = (props.tip_inertia[0] + props.rotor_inertia[1], props.tip_inertia[1])
+    links = tuple(link_modes(params[f"link{n}.length"], params[f"link{n}.mass"], params[f"link{n}.EI"], elements,
+                             modes, points, tip_mass[n - 1], tip_inertia[n - 1]) for n in (1, 2))
+    return TwoLinkArm(params, links, terms, kelvin_voigt)

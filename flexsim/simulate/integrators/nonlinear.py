@@ -1,0 +1,229 @@
+"""Implicit Gauss-Legendre collocation (order 4) for nonlinear mechanical systems M(q) q'' + f(q, q') = B u(t).
+
+The two-stage Gauss-Legendre Runge-Kutta method (Butcher 1964; Hairer &
+Wanner, *Solving Ordinary Differential Equations II*, 2nd ed., 1996,
+sec. IV.5, Table 5.1) written on the second-order system, with the stage
+accelerations A_i as unknowns (Hairer, Lubich & Wanner, *Geometric Numerical
+Integration*, 2nd ed., 2006, sec. II.2 for the Nyström form):
+
+    V_i = v_n + h Σ_j a_ij A_j,   Q_i = q_n + c_i h v_n + h² Σ_j (a²)_ij A_j,
+    R(Q_i, V_i, A_i, u(t_n + c_i h)) = 0,   i = 1, 2,
+    q_{n+1} = q_n + h v_n + h² Σ_i (b^T a)_i A_i,   v_{n+1} = v_n + h Σ_i b_i A_i.
+
+It is A-stable, symmetric and symplectic, of order 4 (order 2s), with no
+numerical dissipation: the energy of a free undamped arm stays bounded with
+an O(h⁴) oscillation (Hairer, Lubich & Wanner, sec. X.3). A step that ends
+on input samples sees a first-order-hold input as one straight line, so the
+order is not lost at the samples.
+
+The stage equations are solved by simplified Newton with the matrix
+I⊗M + h a⊗C + h² (a²)⊗K_t (M = M(q), K_t the tangent stiffness with the
+geometric stiffness of the axial inertia forces, both at the step start; C the structural damping), the Coriolis and centrifugal terms
+left to the iteration: they contract it by about h |θ'| per iteration. Its LU factors are reused over steps while Newton
+converges in at most ``reuse_iterations`` iterations (and at most
+``reuse_steps`` steps), and are rebuilt otherwise.
+
+The system is any object with ``n``, ``tangent_stiffness(q)``, ``geometric_stiffness(q, v, a)``, ``damping()``
+(shape (n, n)), ``residual(q, v, a, u)`` (batched over a leading axis, returning
+M(q) a + f(q, v) − B u) and ``mass_matrix(q)``; see
+:class:`flexsim.model.flexible.arm.TwoLinkArm`.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from typing import Callable
+
+import numpy as np
+import scipy.linalg as la
+
+#: Butcher tableau of the 2-stage Gauss-Legendre method (Hairer & Wanner 1996, Table IV.5.1)
+_R3 = np.sqrt(3.0) / 6.0
+C = np.array([0.5 - _R3, 0.5 + _R3])
+A = np.array([[0.25, 0.25 - _R3], [0.25 + _R3, 0.25]])
+B = np.array([0.5, 0.5])
+A2 = A @ A
+BA = B @ A
+
+#: u(t) -> inputs; t shape (k,) gives shape (k, n_u)
+InputFunction = Callable[[np.ndarray], np.ndarray]
+
+
+class GaussLegendre:
+    """Fixed-step two-stage Gauss-Legendre integrator (module docstring).
+
+    Parameters
+    ----------
+    system
+        The mechanical system (module docstring).
+    inputs
+        u(t) for the stage times, vectorized.
+    q0, v0
+        Initial coordinates and rates, shape (n,).
+    t_end, h
+        End time and step [s]; h must divide t_end.
+    tol
+        Newton stops when h² ‖ΔA‖_∞ (the change it makes to the coordinates) is below tol [m, rad].
+    max_iterations
+        Newton iterations per attempt; a failed attempt is retried once with fresh factors.
+    reuse_iterations, reuse_steps
+        Factor reuse (module docstring).
+
+    Attributes
+    ----------
+    order
+        4, of the global error in h.
+    t, q, v, a
+        Current time, coordinates, rates, accelerations (a: the collocation polynomial at t, order 2).
+    status
+        ``running``, ``finished`` or ``failed``.
+    stats
+        steps, newton_iterations, factorizations, mass_matrices.
+    """
+
+    order = 4
+    stages = 2
+
+    def __init__(self, system, inputs: InputFunction, q0, v0, t_end: float, h: float, tol: float = 1e-12,
+                 max_iterations: int = 12, reuse_iterations: int = 6, reuse_steps: int = 20) -> None:
+        steps = int(round(t_end / h))
+        if steps < 1 or abs(steps * h - t_end) > 1e-9 * max(1.0, t_end):
+            raise ValueError(f"step h = {h!r} s must divide t_end = {t_end!r} s into whole steps")
+        self.system, self.inputs = system, inputs
+        self.h, self.t_end, self.steps, self.k = float(h), float(t_end), steps, 0
+        self.t = 0.0
+        self.q = np.array(q0, dtype=float)
+        self.v = np.array(v0, dtype=float)
+        self.tol, self.max_iterations = float(tol), int(max_iterations)
+        self.reuse_iterations, self.reuse_steps = int(reuse_iterations), int(reuse_steps)
+        self.status = "running"
+        self.stats = {"steps": 0, "newton_iterations": 0, "factorizations": 0, "mass_matrices": 0}
+        self._lu = None
+        self._age = 0
+        self.a = self.acceleration(self.t, self.q, self.v)
+        self._stage_a = np.vstack([self.a, self.a])
+
+    # ----- helpers ---------------------------------------------------------------------
+    def _factor(self, q) -> None:
+        n, h = self.system.n, self.h
+        M = self.system.mass_matrix(q)
+        self.stats["mass_matrices"] += 1
+        Kt = self.system.tangent_stiffness(q) + self.system.geometric_stiffness(q[None], self.v[None], self.a[None])
+        J = np.kron(np.eye(2), M) + h * np.kron(A, self.system.damping()) + h * h * np.kron(A2, Kt)
+        self._lu = la.lu_factor(J, check_finite=False)
+        self._M_lu = la.lu_factor(M, check_finite=False)
+        self.stats["factorizations"] += 1
+        self._age = 0
+        self._n = n
+
+    def acceleration(self, t: float, q, v, guess=None, tol: float = 1e-9) -> np.ndarray:
+        """Accelerations at (t, q, v) from M(q) a = B u − f(q, v), shape (n,).
+
+        From ``guess``, by iterations on the residual with the stored factors of M (the
+        residual is linear in a: they converge at the rate of the change of M since it was
+        factored), else by a fresh M; ``tol`` bounds the last correction [m/s², rad/s²]
+        relative to max |a|."""
+        u = self.inputs(np.array([t]))
+        q1, v1 = q[None], v[None]
+        if guess is not None and self._lu is not None:
+            a = np.array(guess, dtype=float)
+            for _ in range(6):
+                R = self.system.residual(q1, v1, a[None], u)[0]
+                da = la.lu_solve(self._M_lu, -R, check_finite=False)
+                a = a + da
+                if np.max(np.abs(da)) <= tol * max(1.0, np.max(np.abs(a))):
+                    return a
+        M = self.system.mass_matrix(q)
+        self.stats["mass_matrices"] += 1
+        rhs = -self.system.residual(q1, v1, np.zeros((1, q.size)), u)[0]
+        return la.solve(M, rhs, assume_a="pos")
+
+    def _solve_stages(self, X):
+        h, q, v = self.h, self.q, self.v
+        u = self.inputs(self.t + C * h)
+        for it in range(1, self.max_iterations + 1):
+            V = v + h * (A @ X)
+            Q = q + h * C[:, None] * v + h * h * (A2 @ X)
+            R = self.system.residual(Q, V, X, u)
+            dX = la.lu_solve(self._lu, -R.ravel(), check_finite=False).reshape(X.shape)
+            X = X + dX
+            self.stats["newton_iterations"] += 1
+            if not np.all(np.isfinite(X)):
+                return X, it, False
+            if h * h * np.max(np.abs(dX)) <= self.tol:
+                return X, it, True
+        return X, self.max_iterations, False
+
+    # ----- the contract ----------------------------------------------------------------
+    def step(self) -> tuple[bool, str]:
+        """Advance one step h; returns (success, message)."""
+        if self.status != "running":
+            raise RuntimeError(f"the integrator is {self.status}; it cannot be stepped again")
+        h = self.h
+        if self._lu is None or self._age >= self.reuse_steps:
+            self._factor(self.q)
+        # predictor: the previous step's (linear) acceleration polynomial, extrapolated
+        slope = (self._stage_a[1] - self._stage_a[0]) / (C[1] - C[0])
+        X0 = self._stage_a[0] + slope * ((1.0 + C) - C[0])[:, None]
+        X, iterations, ok = self._solve_stages(X0)
+        if not ok or iterations > self.reuse_iterations:
+            self._factor(self.q)
+            if not ok:
+                X, iterations, ok = self._solve_stages(X0)
+        if not ok:
+            self.status = "failed"
+            return False, f"Newton did not converge at t = {self.t + h:.6g} s in {self.max_iterations} iterations"
+        self.q = self.q + h * self.v + h * h * (BA @ X)
+        self.v = self.v + h * (B @ X)
+        self._stage_a = X
+        slope = (X[1] - X[0]) / (C[1] - C[0])
+        self.a = X[0] + slope * (1.0 - C[0])
+        self.k += 1
+        self.t = self.k * h
+        self._age += 1
+        self.stats["steps"] += 1
+        if self.k >= self.steps:
+            self.status = "finished"
+        return True, ""
+
+
+def integrate(system, inputs: InputFunction, q0, v0, t_end: float, h: float, output_every: int = 1,
+              exact_accelerations: bool = True, **options) -> dict:
+    """Step a system to ``t_end`` and collect the states every ``output_every`` steps.
+
+    Parameters
+    ----------
+    system, inputs, q0, v0, t_end, h
+        As :class:`GaussLegendre`.
+    output_every
+        Keep every k-th step.
+    exact_accelerations
+        Recompute the accelerations at the kept steps from the equations of motion (else
+        the collocation polynomial's, of order 2).
+    **options
+        Passed to :class:`GaussLegendre`.
+
+    Returns
+    -------
+    dict
+        ``time`` (k,), ``q``, ``v``, ``a`` (k, n), ``success``, ``message``, ``stats`` (with ``wall_time``).
+    """
+    wall = _time.perf_counter()
+    solver = GaussLegendre(system, inputs, q0, v0, t_end, h, **options)
+    every = max(1, int(output_every))
+    times, qs, vs, accs = [0.0], [solver.q.copy()], [solver.v.copy()], [solver.a.copy()]
+    ok, message = True, f"finished: {solver.steps} steps of {h:g} s"
+    while solver.status == "running":
+        ok, msg = solver.step()
+        if not ok:
+            message = msg
+            break
+        if solver.k % every == 0 or solver.status == "finished":
+            times.append(solver.t)
+            qs.append(solver.q.copy())
+            vs.append(solver.v.copy())
+            accs.append(solver.acceleration(solver.t, solver.q, solver.v, solver.a) if exact_accelerations
+                        else solver.a.copy())
+    stats = dict(solver.stats, wall_time=_time.perf_counter() - wall)
+    return {"time": np.array(times), "q": np.array(qs), "v": np.array(vs), "a": np.array(accs),
+            "success": ok, "message": message, "stats": stats}

@@ -1,0 +1,141 @@
+"""Run the nonlinear two-link arm: joint torques in, a :class:`~flexsim.result.Result` out.
+
+The arm is :mod:`flexsim.model.flexible.arm` (large rigid motion of both
+joints, geometrically exact inextensible links, tip bodies and rotors), stepped
+by :class:`flexsim.simulate.integrators.nonlinear.GaussLegendre` (implicit,
+order 4). Torques given as samples are held linearly between them
+(first-order hold, ``shared/formats/measurement.md``); the step must divide
+the sample interval so that every step sees one straight line.
+
+Examples
+--------
+>>> from flexsim.files import modelfile
+>>> from flexsim.model.flexible.slew import slew_torques
+>>> params = modelfile.load("models/damaren1998.toml").params
+>>> result = simulate_two_link(params, slew_torques(params, 4.0, 1e-3), t_end=4.0, dt=1e-3)  # doctest: +SKIP
+>>> result.channels["tip_x"][-1]  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import asdict
+from typing import Callable
+
+import numpy as np
+
+from flexsim import __version__
+from flexsim.model.flexible.arm import CHANNELS, Terms, two_link_arm
+from flexsim.result import Result
+from flexsim.simulate.integrators.nonlinear import GaussLegendre, integrate
+
+#: joint torques: a callable t [s] -> (τ1, τ2) [N m], or samples (time (k,), torques (k, 2))
+Torques = Callable[[float], np.ndarray] | tuple[np.ndarray, np.ndarray]
+
+INPUTS = ("joint_torque_1", "joint_torque_2")
+
+
+def _input_function(torques: Torques, t_end: float, dt: float):
+    """u(t) of shape (k, 2) for t shape (k,), and the sample interval (None for a callable)."""
+    if callable(torques):
+        def u(t):
+            t = np.atleast_1d(np.asarray(t, dtype=float))
+            return np.array([np.asarray(torques(float(ti)), dtype=float).reshape(2) for ti in t])
+
+        return u, None
+    time, values = (np.asarray(x, dtype=float) for x in torques)
+    if time.ndim != 1 or values.shape != (time.size, 2):
+        raise ValueError(f"Wrong shape of the torque samples: time {time.shape}, torques {values.shape}. "
+                         f"Expected: (k,) and (k, 2)")
+    if np.any(np.diff(time) <= 0):
+        raise ValueError("the torque sample times must be strictly increasing")
+    if time[0] > 0 or time[-1] < t_end * (1 - 1e-12):
+        raise ValueError(f"the torque samples cover [{time[0]:g}, {time[-1]:g}] s; the run needs [0, {t_end:g}] s")
+    ratio = np.diff(time) / dt
+    if np.any(np.abs(ratio - np.round(ratio)) > 1e-6) or np.abs(time[0] / dt - round(time[0] / dt)) > 1e-6:
+        raise ValueError(f"the step dt = {dt:g} s must divide the sample intervals of the torques, so that each "
+                         "step sees one straight line of the first-order hold")
+
+    def u(t):
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return np.stack([np.interp(t, time, values[:, 0]), np.interp(t, time, values[:, 1])], axis=-1)
+
+    return u, float(np.min(np.diff(time)))
+
+
+def simulate_two_link(params: dict[str, float], torques: Torques, t_end: float, dt: float, elements: int = 16,
+                      modes: int | None = 8, terms: Terms = Terms(), kelvin_voigt: float = 0.0,
+                      theta0=(0.0, 0.0), rates0=(0.0, 0.0), output_every: int = 1, tol: float = 1e-12,
+                      energy: bool = False) -> Result:
+    """Simulate the nonlinear two-link flexible arm under joint torques.
+
+    Parameters
+    ----------
+    params
+        Two-link parameters by dotted name (``link1.length``, ..., ``rotor2.inertia``, as read by
+        :func:`flexsim.files.modelfile.load` from ``models/damaren1998.toml``) [SI].
+    torques
+        (τ1, τ2) [N m]: a callable of t [s], or samples ``(time, values)`` of shapes (k,) and
+        (k, 2), held linearly between them (``dt`` must divide their intervals).
+    t_end, dt
+        End time and step [s]; dt must divide t_end.
+    elements
+        Hermite elements of each link's mesh.
+    modes
+        Component modes per link (:func:`flexsim.model.flexible.links.link_modes`); None keeps every
+        nodal DOF.
+    terms
+        Geometric terms kept (:class:`flexsim.model.flexible.arm.Terms`; default all, exact geometry).
+    kelvin_voigt
+        Bending damping c_kv [s] of both links (0: undamped).
+    theta0, rates0
+        Initial joint angles [rad] and rates [rad/s]; the links start undeformed, at rest in their frames.
+    output_every
+        Keep every k-th step.
+    tol
+        Newton tolerance on the coordinates [m, rad].
+    energy
+        Also return ``kinetic_energy`` and ``potential_energy`` [J].
+
+    Returns
+    -------
+    Result
+        Channels ``joint_angle_1``, ``joint_angle_2`` [rad], ``tip_x``, ``tip_y`` [m] (base frame),
+        ``root_moment_1``, ``root_moment_2`` [N m] (signs of ``shared/formats/measurement.md``) and the
+        inputs ``joint_torque_1``, ``joint_torque_2`` [N m]; ``success`` False with the reason if
+        Newton failed. ``metadata`` holds the discretization, the solver and its counters.
+    """
+    wall = _time.perf_counter()
+    u, sample = _input_function(torques, t_end, dt)
+    arm = two_link_arm(params, elements, modes, terms, kelvin_voigt)
+    q0 = np.zeros(arm.n)
+    v0 = np.zeros(arm.n)
+    q0[:2] = theta0
+    v0[:2] = rates0
+    out = integrate(arm, u, q0, v0, t_end, dt, output_every=output_every, tol=tol)
+    tau = u(out["time"])
+    y = arm.outputs(out["q"], out["v"], out["a"], tau)
+    channels = {name: y[name] for name in CHANNELS}
+    channels.update({name: tau[:, i] for i, name in enumerate(INPUTS)})
+    units = {**CHANNELS, **dict.fromkeys(INPUTS, "N m")}
+    if energy:
+        T, V = arm.energy(out["q"], out["v"])
+        channels.update(kinetic_energy=T, potential_energy=V)
+        units.update(kinetic_energy="J", potential_energy="J")
+    roles = {name: ("input" if name in INPUTS else "output") for name in channels}
+    return Result(
+        time=out["time"], channels=channels, units=units, roles=roles, params=dict(params),
+        success=bool(out["success"]), message=out["message"],
+        fields={"state.q": out["q"], "state.v": out["v"]},
+        metadata={
+            "flexsim_version": __version__,
+            "model": {"arm": "two_link", "formulation": "floating frame, geometrically exact inextensible links",
+                      "elements": int(elements), "modes": modes, "terms": asdict(terms),
+                      "kelvin_voigt": float(kelvin_voigt), "coordinates": arm.n},
+            "solver": {"integrator": "gauss_legendre", "order": GaussLegendre.order, "dt": float(dt),
+                       "t_end": float(t_end), "tol": float(tol), "input_hold": "linear" if sample else "callable",
+                       "output_every": int(output_every)},
+            "stats": out["stats"],
+            "wall_time": _time.perf_counter() - wall,
+        },
+    )
