@@ -28,7 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from flexsim.files import modelfile
+from flexsim.model.flexible.arm import Terms
 from flexsim.model.flexible.slew import slew_torques
+from flexsim.simulate.two_link_nonlinear import simulate_two_link
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE_DIR = Path("/tmp/flexsim_twolink_ref")
@@ -39,6 +41,8 @@ TOLERANCES = {"joint_angle_1": 3e-6, "joint_angle_2": 3e-6, "tip_x": 3e-6, "tip_
 CASES = {"slew": 0.0, "slew_multisine": 5e-3}
 T_END = 4.0
 SAMPLE = 1e-3
+#: the converged setting of our replay (the study below decides it)
+ELEMENTS, MODES, DT = 16, 12, 1e-3
 
 
 def params() -> dict[str, float]:
@@ -107,7 +111,9 @@ def main(argv=None) -> int:
     ref.add_argument("--dt", type=float, default=1.25e-5)
     ref.add_argument("--EA", type=float, default=1e8)
     ref.add_argument("--cases", nargs="+", default=list(CASES))
-    sub.add_parser("study", help="compare with the stored reference")
+    st = sub.add_parser("study", help="compare with the stored reference")
+    st.add_argument("--modes", type=int, nargs="+", default=[6, 8, 10, 12, 14])
+    st.add_argument("--terms-t-end", type=float, default=2.0)
     args = parser.parse_args(argv)
     if args.command == "reference":
         reference(args)
@@ -116,8 +122,107 @@ def main(argv=None) -> int:
     return 0
 
 
-def study(args) -> None:  # filled in below
-    raise NotImplementedError
+def rms(x) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def replay(case: str, elements: int = ELEMENTS, modes: int | None = MODES, dt: float = DT, t_end: float = T_END,
+           terms: Terms = Terms()):
+    """Our replay of a case (the sampled torques, first-order hold), outputs at 1 kHz."""
+    return simulate_two_link(params(), torques(case), t_end, dt, elements, modes, terms,
+                             output_every=int(round(SAMPLE / dt)))
+
+
+def errors_against_reference(case: str, result=None, which: str = "") -> dict[str, float]:
+    """RMS of (ours − exudyn) per channel over the run; ``which`` = "" (extrapolated), "@EA" or "@EA/2"."""
+    ref = load_reference(case)
+    result = replay(case) if result is None else result
+    n = result.time.size
+    return {name: rms(result.channels[name] - ref[name + which][:n]) for name in TOLERANCES}
+
+
+def _slopes(levels, errors) -> dict[str, float]:
+    """Observed order: slope of log(error) against log(level) (the last level is the finest)."""
+    out = {}
+    for name in TOLERANCES:
+        e = np.array([err[name] for err in errors])
+        out[name] = float(np.polyfit(np.log(levels), np.log(e), 1)[0]) if np.all(e > 0) else float("nan")
+    return out
+
+
+def _table(title: str, rows: dict) -> None:
+    print(f"\n{title}")
+    print(f"{'':>18s}" + "".join(f"{name:>15s}" for name in TOLERANCES))
+    for label, values in rows.items():
+        print(f"{label:>18s}" + "".join(f"{values[name]:15.2e}" for name in TOLERANCES))
+
+
+def study(args) -> None:
+    report: dict = {}
+    cases = [c for c in CASES if all(reference_path(c, 64, 1.25e-5, EA).exists() for EA in (1e8, 5e7))]
+    if not cases:
+        raise SystemExit("no stored reference: run `python benchmarks/two_link_nonlinear.py reference` first")
+    # 1. the converged replay against the inextensible exudyn reference
+    for case in cases:
+        res = replay(case)
+        rows = {"ours - extrap.": errors_against_reference(case, res),
+                "ours - EA=1e8": errors_against_reference(case, res, "@EA"),
+                "EA=1e8 - extrap.": {n: rms(load_reference(case)[n + "@EA"] - load_reference(case)[n])
+                                     for n in TOLERANCES},
+                "tolerance": TOLERANCES}
+        _table(f"{case}: RMS over 4 s, {ELEMENTS} elements, {MODES} modes per link, dt = {DT:g} s "
+               f"({res.metadata['stats']['wall_time']:.1f} s)", rows)
+        report[case] = rows
+    case = cases[0]
+    # 2. mode count (self-convergence against the finest, and against exudyn)
+    levels = list(args.modes)
+    runs = [replay(case, modes=m) for m in levels]
+    finest = runs[-1]
+    self_err = [{n: rms(r.channels[n] - finest.channels[n]) for n in TOLERANCES} for r in runs[:-1]]
+    ref_err = [errors_against_reference(case, r) for r in runs]
+    _table(f"{case}: modes per link, RMS against exudyn", dict(zip(map(str, levels), ref_err)))
+    _table(f"{case}: modes per link, RMS against {levels[-1]} modes", dict(zip(map(str, levels[:-1]), self_err)))
+    slopes = _slopes(np.array(levels[:-1], dtype=float), self_err)
+    _table("observed order in the mode count (slope of log error against log modes)", {"order": slopes})
+    report["modes"] = {"levels": levels, "against_reference": ref_err, "self": self_err, "order": slopes}
+    # 3. step refinement on the first second (self-convergence, steps dividing the 1 ms samples)
+    steps = [1e-3, 5e-4, 2.5e-4]
+    runs = [replay(case, dt=h, t_end=1.0) for h in steps]
+    diffs = [{n: rms(runs[i].channels[n] - runs[-1].channels[n]) for n in TOLERANCES} for i in range(2)]
+    order = {n: float(np.log2(diffs[0][n] / diffs[1][n])) if diffs[1][n] > 0 else float("nan") for n in TOLERANCES}
+    _table(f"{case}: step, first second, RMS against dt = {steps[-1]:g} s", dict(zip(map(str, steps[:2]), diffs)))
+    _table("observed order in dt (log2 of the ratio; Richardson with the finest as reference)", {"order": order})
+    report["steps"] = {"dt": steps, "self": diffs, "order": order}
+    # 4. which geometric terms matter: each dropped in turn
+    rows = {}
+    for label, terms in (("exact (kept)", Terms()), ("quadratic", Terms("quadratic")), ("linear", Terms("linear")),
+                         ("no Coriolis", Terms(coriolis=False))):
+        rows[label] = errors_against_reference(case, replay(case, terms=terms, t_end=args.terms_t_end))
+    _table(f"{case}: geometric terms, RMS against exudyn over {args.terms_t_end:g} s", rows)
+    report["terms"] = rows
+    # 5. energy of the free undamped arm (torque pulses for 0.1 s, then none)
+    t = np.linspace(0.0, 2.0, 2001)
+    tau = np.zeros((t.size, 2))
+    on = t <= 0.1
+    tau[on] = np.stack([1.5 * np.sin(np.pi * t[on] / 0.1), -0.8 * np.sin(2 * np.pi * t[on] / 0.1)], axis=-1)
+    res = simulate_two_link(params(), (t, tau), 2.0, DT, ELEMENTS, MODES, theta0=(0.0, np.pi / 2), energy=True,
+                            output_every=10)
+    E = (res.channels["kinetic_energy"] + res.channels["potential_energy"])[res.time >= 0.1]
+    report["energy_drift"] = float(np.abs(E / E[0] - 1).max())
+    print(f"\nfree undamped arm, 1.9 s after the pulses: max |E/E0 - 1| = {report['energy_drift']:.2e}")
+    # 6. timings in this process: one replay of 4 s against exudyn's converged run (0.1 s timed, x 40, x 2 runs)
+    wall = time.perf_counter()
+    replay(case)
+    ours = time.perf_counter() - wall
+    ex = run_exudyn(case, 64, 1.25e-5, 1e8, t_end=0.1)
+    exudyn = ex["wall_time"] * T_END / 0.1
+    report["timing"] = {"ours_4s": ours, "exudyn_64el_4s_estimated": exudyn, "ratio_one_run": exudyn / ours,
+                        "ratio_extrapolated_pair": 2 * exudyn / ours}
+    print(f"\ntiming: ours {ours:.1f} s per 4 s replay; exudyn 64 el, h = 1.25e-5 s: {exudyn:.0f} s per run "
+          f"(0.1 s timed x 40); ratio {exudyn / ours:.0f} (one run), {2 * exudyn / ours:.0f} (the EA pair)")
+    out = REFERENCE_DIR / "study.json"
+    out.write_text(json.dumps(report, indent=1))
+    print(f"\nwritten {out}")
 
 
 if __name__ == "__main__":

@@ -132,13 +132,13 @@ def test_energy_of_the_free_undamped_arm_is_conserved(params):
     """Torque pulses for 0.1 s bend the links (strain energy up to 93 % of the total) and spin the arm, then no
     torque: Gauss-Legendre is symplectic and the energy of the free arm stays constant. Measured over 0.4 s:
     2.2e-7, 4.7e-7, 5.5e-8 relative at h = 1, 0.5, 0.25 ms, no trend in h: the floor left by Newton's tolerance
-    (1e-10 instead of 1e-13 leaves 4.6e-6), not the O(h⁴) of the method; bound 1e-6."""
+    (1e-11 instead of 1e-13 leaves 3.3e-6), not the O(h⁴) of the method; bound 1e-6."""
     t = np.linspace(0.0, 0.5, 501)
     tau = np.zeros((t.size, 2))
     on = t <= 0.1
     tau[on] = np.stack([1.5 * np.sin(np.pi * t[on] / 0.1), -0.8 * np.sin(2 * np.pi * t[on] / 0.1)], axis=-1)
     res = simulate_two_link(params, (t, tau), 0.5, 1e-3, elements=4, modes=6, theta0=(0.0, np.pi / 2),
-                            energy=True, output_every=10)
+                            energy=True, output_every=10, tol=1e-13)
     free = res.time >= 0.1
     E = (res.channels["kinetic_energy"] + res.channels["potential_energy"])[free]
     assert res.channels["potential_energy"][free].max() > 0.5 * E[0], "the links must bend"

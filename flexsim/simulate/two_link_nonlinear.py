@@ -64,8 +64,8 @@ def _input_function(torques: Torques, t_end: float, dt: float):
 
 
 def simulate_two_link(params: dict[str, float], torques: Torques, t_end: float, dt: float, elements: int = 16,
-                      modes: int | None = 8, terms: Terms = Terms(), kelvin_voigt: float = 0.0,
-                      theta0=(0.0, 0.0), rates0=(0.0, 0.0), output_every: int = 1, tol: float = 1e-13,
+                      modes: int | None = 12, terms: Terms = Terms(), kelvin_voigt: float = 0.0,
+                      theta0=(0.0, 0.0), rates0=(0.0, 0.0), output_every: int = 1, tol: float = 1e-12,
                       energy: bool = False) -> Result:
     """Simulate the nonlinear two-link flexible arm under joint torques.
 

@@ -17,8 +17,8 @@ on input samples sees a first-order-hold input as one straight line, so the
 order is not lost at the samples.
 
 The stage equations are solved by simplified Newton with the matrix
-I⊗M + h a⊗C + h² (a²)⊗K_t (M = M(q), K_t the tangent stiffness with the
-geometric stiffness of the axial inertia forces, both at the step start; C the structural damping), the Coriolis and centrifugal terms
+I⊗M + h a⊗C + h² (a²)⊗K_t (M = M(q), K_t the tangent stiffness with the geometric stiffness of the
+inertia forces carried along the links, both at the step start; C the structural damping), the Coriolis and centrifugal terms
 left to the iteration: they contract it by about h |θ'| per iteration. Its LU factors are reused over steps while Newton
 converges in at most ``reuse_iterations`` iterations (and at most
 ``reuse_steps`` steps), and are rebuilt otherwise.
@@ -64,9 +64,9 @@ class GaussLegendre:
         End time and step [s]; h must divide t_end.
     tol
         Newton stops when h² ‖ΔA‖_∞ (the change it makes to the coordinates) is below tol [m, rad],
-        or, below 1e3 tol, when the corrections stall at the round-off floor. The error it leaves
-        accumulates over the steps: 1e-10 leaves 5e-6 of the energy of a free arm over 400 steps,
-        1e-13 leaves 2e-7 (the integrator's own error at h = 1e-3 s).
+        or, below 30 tol, when the corrections stall at the round-off floor. The error it leaves
+        accumulates over the steps: 1e-11 leaves 3e-6 of the energy of a free arm over 400 steps,
+        1e-13 leaves 2e-7.
     max_iterations
         Newton iterations per attempt; a failed attempt is retried once with fresh factors.
     reuse_iterations, reuse_steps
@@ -87,7 +87,7 @@ class GaussLegendre:
     order = 4
     stages = 2
 
-    def __init__(self, system, inputs: InputFunction, q0, v0, t_end: float, h: float, tol: float = 1e-13,
+    def __init__(self, system, inputs: InputFunction, q0, v0, t_end: float, h: float, tol: float = 1e-12,
                  max_iterations: int = 12, reuse_iterations: int = 6, reuse_steps: int = 20) -> None:
         steps = int(round(t_end / h))
         if steps < 1 or abs(steps * h - t_end) > 1e-9 * max(1.0, t_end):
@@ -119,7 +119,7 @@ class GaussLegendre:
         self._age = 0
         self._n = n
 
-    def acceleration(self, t: float, q, v, guess=None, tol: float = 1e-7) -> np.ndarray:
+    def acceleration(self, t: float, q, v, guess=None, tol: float = 1e-6) -> np.ndarray:
         """Accelerations at (t, q, v) from M(q) a = B u − f(q, v), shape (n,).
 
         From ``guess``, by iterations on the residual with the stored factors of M (the
@@ -130,7 +130,7 @@ class GaussLegendre:
         q1, v1 = q[None], v[None]
         if guess is not None and self._lu is not None:
             a = np.array(guess, dtype=float)
-            for _ in range(6):
+            for _ in range(5):
                 R = self.system.residual(q1, v1, a[None], u)[0]
                 da = la.lu_solve(self._M_lu, -R, check_finite=False)
                 a = a + da
@@ -157,7 +157,7 @@ class GaussLegendre:
             change = h * h * np.max(np.abs(dX))
             if change <= self.tol:
                 return X, it, True
-            if change < 1e3 * self.tol and change > 0.5 * previous:
+            if change < 30 * self.tol and change > 0.8 * previous:
                 return X, it, True  # at the round-off floor of the residual: the corrections stall
             previous = change
         return X, self.max_iterations, False
