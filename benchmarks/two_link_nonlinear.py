@@ -21,16 +21,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
+# small matrices: threaded BLAS only adds contention on a shared machine (set before numpy loads)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from flexsim.files import modelfile
-from flexsim.model.flexible.arm import Terms
-from flexsim.model.flexible.slew import slew_torques
-from flexsim.simulate.two_link_nonlinear import simulate_two_link
+import numpy as np  # noqa: E402
+
+from flexsim.files import modelfile  # noqa: E402
+from flexsim.model.flexible.arm import Terms  # noqa: E402
+from flexsim.model.flexible.slew import slew_torques  # noqa: E402
+from flexsim.simulate.two_link_nonlinear import simulate_two_link  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE_DIR = Path("/tmp/flexsim_twolink_ref")
@@ -42,7 +46,7 @@ CASES = {"slew": 0.0, "slew_multisine": 5e-3}
 T_END = 4.0
 SAMPLE = 1e-3
 #: the converged setting of our replay (the study below decides it)
-ELEMENTS, MODES, DT = 16, 12, 1e-3
+ELEMENTS, MODES, DT = 24, 12, 1e-3
 
 
 def params() -> dict[str, float]:
@@ -112,7 +116,12 @@ def main(argv=None) -> int:
     ref.add_argument("--EA", type=float, default=1e8)
     ref.add_argument("--cases", nargs="+", default=list(CASES))
     st = sub.add_parser("study", help="compare with the stored reference")
-    st.add_argument("--modes", type=int, nargs="+", default=[6, 8, 10, 12, 14])
+    st.add_argument("--cases", nargs="+", default=list(CASES))
+    st.add_argument("--errors-only", action="store_true", help="only the errors of the converged replay")
+    st.add_argument("--modes", type=int, nargs="+", default=[8, 10, 12, 14])
+    st.add_argument("--modes-t-end", type=float, default=2.0)
+    st.add_argument("--elements", type=int, nargs="+", default=[8, 16, 32])
+    st.add_argument("--steps-t-end", type=float, default=0.5)
     st.add_argument("--terms-t-end", type=float, default=2.0)
     args = parser.parse_args(argv)
     if args.command == "reference":
@@ -159,7 +168,7 @@ def _table(title: str, rows: dict) -> None:
 
 def study(args) -> None:
     report: dict = {}
-    cases = [c for c in CASES if all(reference_path(c, 64, 1.25e-5, EA).exists() for EA in (1e8, 5e7))]
+    cases = [c for c in args.cases if all(reference_path(c, 64, 1.25e-5, EA).exists() for EA in (1e8, 5e7))]
     if not cases:
         raise SystemExit("no stored reference: run `python benchmarks/two_link_nonlinear.py reference` first")
     # 1. the converged replay against the inextensible exudyn reference
@@ -173,43 +182,68 @@ def study(args) -> None:
         _table(f"{case}: RMS over 4 s, {ELEMENTS} elements, {MODES} modes per link, dt = {DT:g} s "
                f"({res.metadata['stats']['wall_time']:.1f} s)", rows)
         report[case] = rows
+    out = REFERENCE_DIR / f"study_{'_'.join(cases)}{'_errors' if args.errors_only else ''}.json"
+    if args.errors_only:
+        out.write_text(json.dumps(report, indent=1))
+        print(f"\nwritten {out}")
+        return
     case = cases[0]
     # 2. mode count (self-convergence against the finest, and against exudyn)
     levels = list(args.modes)
-    runs = [replay(case, modes=m) for m in levels]
+    runs = [replay(case, modes=m, t_end=args.modes_t_end) for m in levels]
     finest = runs[-1]
     self_err = [{n: rms(r.channels[n] - finest.channels[n]) for n in TOLERANCES} for r in runs[:-1]]
     ref_err = [errors_against_reference(case, r) for r in runs]
-    _table(f"{case}: modes per link, RMS against exudyn", dict(zip(map(str, levels), ref_err)))
+    _table(f"{case}: modes per link, RMS against exudyn over {args.modes_t_end:g} s",
+           dict(zip(map(str, levels), ref_err)))
     _table(f"{case}: modes per link, RMS against {levels[-1]} modes", dict(zip(map(str, levels[:-1]), self_err)))
     slopes = _slopes(np.array(levels[:-1], dtype=float), self_err)
     _table("observed order in the mode count (slope of log error against log modes)", {"order": slopes})
     report["modes"] = {"levels": levels, "against_reference": ref_err, "self": self_err, "order": slopes}
+    # 2b. mesh under the modes (the same mode count from finer Hermite meshes)
+    levels = list(args.elements)
+    runs = [replay(case, elements=e, t_end=args.modes_t_end) for e in levels]
+    diffs = [{n: rms(runs[i].channels[n] - runs[i + 1].channels[n]) for n in TOLERANCES} for i in range(len(runs) - 1)]
+    _table(f"{case}: elements per link ({MODES} modes), RMS of the difference to the next finer mesh",
+           {f"{a}-{b}": d for a, b, d in zip(levels, levels[1:], diffs)})
+    if len(diffs) > 1:
+        order = {n: float(np.log2(diffs[-2][n] / diffs[-1][n])) for n in TOLERANCES}
+        _table("observed order in the element size (log2 of successive differences)", {"order": order})
+    else:
+        order = {}
+    report["mesh"] = {"levels": levels, "differences": diffs, "order": order,
+                      "against_reference": [errors_against_reference(case, r) for r in runs]}
     # 3. step refinement on the first second (self-convergence, steps dividing the 1 ms samples)
     steps = [1e-3, 5e-4, 2.5e-4]
-    runs = [replay(case, dt=h, t_end=1.0) for h in steps]
+    runs = [replay(case, dt=h, t_end=args.steps_t_end) for h in steps]
     diffs = [{n: rms(runs[i].channels[n] - runs[-1].channels[n]) for n in TOLERANCES} for i in range(2)]
     order = {n: float(np.log2(diffs[0][n] / diffs[1][n])) if diffs[1][n] > 0 else float("nan") for n in TOLERANCES}
-    _table(f"{case}: step, first second, RMS against dt = {steps[-1]:g} s", dict(zip(map(str, steps[:2]), diffs)))
+    _table(f"{case}: step, first {args.steps_t_end:g} s, RMS against dt = {steps[-1]:g} s",
+           dict(zip(map(str, steps[:2]), diffs)))
     _table("observed order in dt (log2 of the ratio; Richardson with the finest as reference)", {"order": order})
     report["steps"] = {"dt": steps, "self": diffs, "order": order}
     # 4. which geometric terms matter: each dropped in turn
-    rows = {}
+    rows, reached = {}, {}
     for label, terms in (("exact (kept)", Terms()), ("quadratic", Terms("quadratic")), ("linear", Terms("linear")),
                          ("no Coriolis", Terms(coriolis=False))):
-        rows[label] = errors_against_reference(case, replay(case, terms=terms, t_end=args.terms_t_end))
-    _table(f"{case}: geometric terms, RMS against exudyn over {args.terms_t_end:g} s", rows)
-    report["terms"] = rows
+        res = replay(case, terms=terms, t_end=args.terms_t_end)
+        rows[label] = errors_against_reference(case, res)
+        reached[label] = {"t": float(res.time[-1]), "message": res.message}
+    _table(f"{case}: geometric terms, RMS against exudyn over {args.terms_t_end:g} s (or until the run failed)", rows)
+    for label, r in reached.items():
+        print(f"{label:>18s}: ran to t = {r['t']:.3f} s: {r['message']}")
+    report["terms"] = {"rms": rows, "reached": reached}
     # 5. energy of the free undamped arm (torque pulses for 0.1 s, then none)
-    t = np.linspace(0.0, 2.0, 2001)
+    t = np.linspace(0.0, 1.0, 1001)
     tau = np.zeros((t.size, 2))
     on = t <= 0.1
     tau[on] = np.stack([1.5 * np.sin(np.pi * t[on] / 0.1), -0.8 * np.sin(2 * np.pi * t[on] / 0.1)], axis=-1)
-    res = simulate_two_link(params(), (t, tau), 2.0, DT, ELEMENTS, MODES, theta0=(0.0, np.pi / 2), energy=True,
-                            output_every=10)
+    res = simulate_two_link(params(), (t, tau), 1.0, DT, ELEMENTS, MODES, theta0=(0.0, np.pi / 2), energy=True,
+                            output_every=10, tol=1e-13)
     E = (res.channels["kinetic_energy"] + res.channels["potential_energy"])[res.time >= 0.1]
     report["energy_drift"] = float(np.abs(E / E[0] - 1).max())
-    print(f"\nfree undamped arm, 1.9 s after the pulses: max |E/E0 - 1| = {report['energy_drift']:.2e}")
+    print(f"\nfree undamped arm, 0.9 s after the pulses (Newton tol 1e-13): max |E/E0 - 1| = "
+          f"{report['energy_drift']:.2e}")
     # 6. timings in this process: one replay of 4 s against exudyn's converged run (0.1 s timed, x 40, x 2 runs)
     wall = time.perf_counter()
     replay(case)
@@ -220,7 +254,6 @@ def study(args) -> None:
                         "ratio_extrapolated_pair": 2 * exudyn / ours}
     print(f"\ntiming: ours {ours:.1f} s per 4 s replay; exudyn 64 el, h = 1.25e-5 s: {exudyn:.0f} s per run "
           f"(0.1 s timed x 40); ratio {exudyn / ours:.0f} (one run), {2 * exudyn / ours:.0f} (the EA pair)")
-    out = REFERENCE_DIR / "study.json"
     out.write_text(json.dumps(report, indent=1))
     print(f"\nwritten {out}")
 

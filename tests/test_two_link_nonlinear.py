@@ -9,6 +9,7 @@ import pytest
 import scipy.linalg as la
 
 from flexsim.files import modelfile
+from flexsim.model import kinematics
 from flexsim.model.arms import two_link
 from flexsim.model.flexible.arm import Terms, two_link_arm
 from flexsim.model.flexible.links import link_modes
@@ -87,8 +88,6 @@ def test_inertia_forces_are_lagranges_equations(params, geometry):
 
 
 def test_tip_position_of_the_undeformed_arm_is_the_rigid_kinematics(params):
-    from flexsim.model import kinematics
-
     arm = two_link_arm(params, 4, 6)
     q = np.zeros((3, arm.n))
     q[:, :2] = [(0.0, 0.0), (0.3, 1.0), (-1.0, 2.5)]

@@ -63,7 +63,7 @@ def _input_function(torques: Torques, t_end: float, dt: float):
     return u, float(np.min(np.diff(time)))
 
 
-def simulate_two_link(params: dict[str, float], torques: Torques, t_end: float, dt: float, elements: int = 16,
+def simulate_two_link(params: dict[str, float], torques: Torques, t_end: float, dt: float, elements: int = 24,
                       modes: int | None = 12, terms: Terms = Terms(), kelvin_voigt: float = 0.0,
                       theta0=(0.0, 0.0), rates0=(0.0, 0.0), output_every: int = 1, tol: float = 1e-12,
                       energy: bool = False) -> Result:

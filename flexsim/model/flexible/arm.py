@@ -308,7 +308,7 @@ class TwoLinkArm:
         return T, 0.5 * np.einsum("bi,ij,bj->b", q, self.K, q)
 
 
-def two_link_arm(params: dict[str, float], elements: int = 16, modes: int | None = 12, terms: Terms = Terms(),
+def two_link_arm(params: dict[str, float], elements: int = 24, modes: int | None = 12, terms: Terms = Terms(),
                  kelvin_voigt: float = 0.0, points: int = 4) -> TwoLinkArm:
     """Build the nonlinear two-link arm.
 
