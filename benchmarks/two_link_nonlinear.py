@@ -1,0 +1,262 @@
+"""The nonlinear two-link arm against converged exudyn: errors, observed orders, energy, timings.
+
+Usage::
+
+    python benchmarks/two_link_nonlinear.py reference [--elements 64] [--dt 1.25e-5]
+    python benchmarks/two_link_nonlinear.py study
+
+``reference`` runs flexsim's exudyn backend (ANCF cable elements, generalized-α
+ρ∞ = 0.9) on the 90° slew of Damaren (1998), 4 s, with and without the
+multisine (:mod:`flexsim.model.flexible.slew`), at EA and EA/2, and stores
+the runs under ``/tmp/flexsim_twolink_ref`` (never in the repository; a run of
+64 elements per link at h = 1.25e-5 s takes minutes). The inextensible limit is
+the extrapolation 2·y(EA) − y(EA/2) (``shared/notes/exudyn.md``, sec. c).
+``study`` compares :func:`flexsim.simulate.two_link_nonlinear.simulate_two_link`
+with it: RMS errors of the channels, convergence under mode count and step
+refinement with observed orders, the energy balance of the free undamped arm,
+and the time of one replay as a ratio to exudyn's, measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+# small matrices: threaded BLAS only adds contention on a shared machine (set before numpy loads)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from flexsim.files import modelfile  # noqa: E402
+from flexsim.model.flexible.arm import Terms  # noqa: E402
+from flexsim.model.flexible.slew import slew_torques  # noqa: E402
+from flexsim.simulate.two_link_nonlinear import simulate_two_link  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+REFERENCE_DIR = Path("/tmp/flexsim_twolink_ref")
+#: channels compared, and the acceptance tolerance on their RMS error (the issue)
+TOLERANCES = {"joint_angle_1": 3e-6, "joint_angle_2": 3e-6, "tip_x": 3e-6, "tip_y": 3e-6,
+              "root_moment_1": 3e-4, "root_moment_2": 3e-4}
+#: cases: name -> multisine RMS on each joint [N m]
+CASES = {"slew": 0.0, "slew_multisine": 5e-3}
+T_END = 4.0
+SAMPLE = 1e-3
+#: the converged setting of our replay (the study below decides it)
+ELEMENTS, MODES, DT = 24, 12, 1e-3
+
+
+def params() -> dict[str, float]:
+    """Damaren's Table 1 arm (models/damaren1998.toml)."""
+    return dict(modelfile.load(ROOT / "models" / "damaren1998.toml").params)
+
+
+def torques(case: str) -> tuple[np.ndarray, np.ndarray]:
+    """Sampled joint torques of a case, 1 kHz over 4 s."""
+    return slew_torques(params(), T_END, SAMPLE, multisine_rms=CASES[case])
+
+
+def reference_path(case: str, elements: int, dt: float, EA: float) -> Path:
+    return REFERENCE_DIR / f"{case}_el{elements}_dt{dt:g}_EA{EA:g}.npz"
+
+
+def run_exudyn(case: str, elements: int, dt: float, EA: float, t_end: float = T_END) -> dict:
+    """One exudyn run of a case, sampled at 1 kHz; the torques are the first-order hold of the samples."""
+    from flexsim.backends import exudyn as xb
+
+    t_s, tau = torques(case)
+    # the absolute Newton tolerance scales with EA: the axial forces dominate the residual
+    # (shared/notes/exudyn.md, sec. c); 1e-6 fails at the first step at EA = 1e8, 1e-4 converges
+    options = xb.ExudynOptions(axial_stiffness=EA, newton_absolute_tolerance=1e-4 * EA / 1e8)
+    arm = xb.build("two_link", params(), elements, options)
+    signals = {f"joint_torque_{n}": (lambda t, j=n - 1: float(np.interp(t, t_s, tau[:, j]))) for n in (1, 2)}
+    every = int(round(SAMPLE / dt))
+    wall = time.perf_counter()
+    result = xb.simulate(arm, signals, t_end, dt, output_every=every)
+    wall = time.perf_counter() - wall
+    out = {"time": result.time, "wall_time": wall, "success": result.success, "message": result.message}
+    out.update({name: result.channels[name] for name in TOLERANCES})
+    return out
+
+
+def reference(args) -> None:
+    REFERENCE_DIR.mkdir(parents=True, exist_ok=True)
+    for case in args.cases:
+        for EA in (args.EA, args.EA / 2):
+            path = reference_path(case, args.elements, args.dt, EA)
+            if path.exists():
+                print(f"{path} exists", flush=True)
+                continue
+            run = run_exudyn(case, args.elements, args.dt, EA)
+            np.savez(path, **run)
+            print(f"{path}: {run['message']}, {run['wall_time']:.1f} s", flush=True)
+
+
+def load_reference(case: str, elements: int = 64, dt: float = 1.25e-5, EA: float = 1e8) -> dict:
+    """The inextensible reference 2·y(EA) − y(EA/2) of a case (module docstring)."""
+    a = np.load(reference_path(case, elements, dt, EA))
+    b = np.load(reference_path(case, elements, dt, EA / 2))
+    out = {"time": a["time"], "wall_time": float(a["wall_time"])}
+    for name in TOLERANCES:
+        out[name] = 2 * a[name] - b[name]
+        out[name + "@EA"] = a[name]
+        out[name + "@EA/2"] = b[name]
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    ref = sub.add_parser("reference", help="run and store the exudyn reference under /tmp")
+    ref.add_argument("--elements", type=int, default=64)
+    ref.add_argument("--dt", type=float, default=1.25e-5)
+    ref.add_argument("--EA", type=float, default=1e8)
+    ref.add_argument("--cases", nargs="+", default=list(CASES))
+    st = sub.add_parser("study", help="compare with the stored reference")
+    st.add_argument("--cases", nargs="+", default=list(CASES))
+    st.add_argument("--errors-only", action="store_true", help="only the errors of the converged replay")
+    st.add_argument("--modes", type=int, nargs="+", default=[8, 10, 12, 14])
+    st.add_argument("--modes-t-end", type=float, default=2.0)
+    st.add_argument("--elements", type=int, nargs="+", default=[8, 16, 32])
+    st.add_argument("--steps-t-end", type=float, default=0.5)
+    st.add_argument("--terms-t-end", type=float, default=2.0)
+    args = parser.parse_args(argv)
+    if args.command == "reference":
+        reference(args)
+    else:
+        study(args)
+    return 0
+
+
+def rms(x) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def replay(case: str, elements: int = ELEMENTS, modes: int | None = MODES, dt: float = DT, t_end: float = T_END,
+           terms: Terms = Terms()):
+    """Our replay of a case (the sampled torques, first-order hold), outputs at 1 kHz."""
+    return simulate_two_link(params(), torques(case), t_end, dt, elements, modes, terms,
+                             output_every=int(round(SAMPLE / dt)))
+
+
+def errors_against_reference(case: str, result=None, which: str = "") -> dict[str, float]:
+    """RMS of (ours − exudyn) per channel over the run; ``which`` = "" (extrapolated), "@EA" or "@EA/2"."""
+    ref = load_reference(case)
+    result = replay(case) if result is None else result
+    n = result.time.size
+    return {name: rms(result.channels[name] - ref[name + which][:n]) for name in TOLERANCES}
+
+
+def _slopes(levels, errors) -> dict[str, float]:
+    """Observed order: slope of log(error) against log(level) (the last level is the finest)."""
+    out = {}
+    for name in TOLERANCES:
+        e = np.array([err[name] for err in errors])
+        out[name] = float(np.polyfit(np.log(levels), np.log(e), 1)[0]) if np.all(e > 0) else float("nan")
+    return out
+
+
+def _table(title: str, rows: dict) -> None:
+    print(f"\n{title}")
+    print(f"{'':>18s}" + "".join(f"{name:>15s}" for name in TOLERANCES))
+    for label, values in rows.items():
+        print(f"{label:>18s}" + "".join(f"{values[name]:15.2e}" for name in TOLERANCES))
+
+
+def study(args) -> None:
+    report: dict = {}
+    cases = [c for c in args.cases if all(reference_path(c, 64, 1.25e-5, EA).exists() for EA in (1e8, 5e7))]
+    if not cases:
+        raise SystemExit("no stored reference: run `python benchmarks/two_link_nonlinear.py reference` first")
+    # 1. the converged replay against the inextensible exudyn reference
+    for case in cases:
+        res = replay(case)
+        rows = {"ours - extrap.": errors_against_reference(case, res),
+                "ours - EA=1e8": errors_against_reference(case, res, "@EA"),
+                "EA=1e8 - extrap.": {n: rms(load_reference(case)[n + "@EA"] - load_reference(case)[n])
+                                     for n in TOLERANCES},
+                "tolerance": TOLERANCES}
+        _table(f"{case}: RMS over 4 s, {ELEMENTS} elements, {MODES} modes per link, dt = {DT:g} s "
+               f"({res.metadata['stats']['wall_time']:.1f} s)", rows)
+        report[case] = rows
+    out = REFERENCE_DIR / f"study_{'_'.join(cases)}{'_errors' if args.errors_only else ''}.json"
+    if args.errors_only:
+        out.write_text(json.dumps(report, indent=1))
+        print(f"\nwritten {out}")
+        return
+    case = cases[0]
+    # 2. mode count (self-convergence against the finest, and against exudyn)
+    levels = list(args.modes)
+    runs = [replay(case, modes=m, t_end=args.modes_t_end) for m in levels]
+    finest = runs[-1]
+    self_err = [{n: rms(r.channels[n] - finest.channels[n]) for n in TOLERANCES} for r in runs[:-1]]
+    ref_err = [errors_against_reference(case, r) for r in runs]
+    _table(f"{case}: modes per link, RMS against exudyn over {args.modes_t_end:g} s",
+           dict(zip(map(str, levels), ref_err)))
+    _table(f"{case}: modes per link, RMS against {levels[-1]} modes", dict(zip(map(str, levels[:-1]), self_err)))
+    slopes = _slopes(np.array(levels[:-1], dtype=float), self_err)
+    _table("observed order in the mode count (slope of log error against log modes)", {"order": slopes})
+    report["modes"] = {"levels": levels, "against_reference": ref_err, "self": self_err, "order": slopes}
+    # 2b. mesh under the modes (the same mode count from finer Hermite meshes)
+    levels = list(args.elements)
+    runs = [replay(case, elements=e, t_end=args.modes_t_end) for e in levels]
+    diffs = [{n: rms(runs[i].channels[n] - runs[i + 1].channels[n]) for n in TOLERANCES} for i in range(len(runs) - 1)]
+    _table(f"{case}: elements per link ({MODES} modes), RMS of the difference to the next finer mesh",
+           {f"{a}-{b}": d for a, b, d in zip(levels, levels[1:], diffs)})
+    if len(diffs) > 1:
+        order = {n: float(np.log2(diffs[-2][n] / diffs[-1][n])) for n in TOLERANCES}
+        _table("observed order in the element size (log2 of successive differences)", {"order": order})
+    else:
+        order = {}
+    report["mesh"] = {"levels": levels, "differences": diffs, "order": order,
+                      "against_reference": [errors_against_reference(case, r) for r in runs]}
+    # 3. step refinement on the first second (self-convergence, steps dividing the 1 ms samples)
+    steps = [1e-3, 5e-4, 2.5e-4]
+    runs = [replay(case, dt=h, t_end=args.steps_t_end) for h in steps]
+    diffs = [{n: rms(runs[i].channels[n] - runs[-1].channels[n]) for n in TOLERANCES} for i in range(2)]
+    order = {n: float(np.log2(diffs[0][n] / diffs[1][n])) if diffs[1][n] > 0 else float("nan") for n in TOLERANCES}
+    _table(f"{case}: step, first {args.steps_t_end:g} s, RMS against dt = {steps[-1]:g} s",
+           dict(zip(map(str, steps[:2]), diffs)))
+    _table("observed order in dt (log2 of the ratio; Richardson with the finest as reference)", {"order": order})
+    report["steps"] = {"dt": steps, "self": diffs, "order": order}
+    # 4. which geometric terms matter: each dropped in turn
+    rows, reached = {}, {}
+    for label, terms in (("exact (kept)", Terms()), ("quadratic", Terms("quadratic")), ("linear", Terms("linear")),
+                         ("no Coriolis", Terms(coriolis=False))):
+        res = replay(case, terms=terms, t_end=args.terms_t_end)
+        rows[label] = errors_against_reference(case, res)
+        reached[label] = {"t": float(res.time[-1]), "message": res.message}
+    _table(f"{case}: geometric terms, RMS against exudyn over {args.terms_t_end:g} s (or until the run failed)", rows)
+    for label, r in reached.items():
+        print(f"{label:>18s}: ran to t = {r['t']:.3f} s: {r['message']}")
+    report["terms"] = {"rms": rows, "reached": reached}
+    # 5. energy of the free undamped arm (torque pulses for 0.1 s, then none)
+    t = np.linspace(0.0, 1.0, 1001)
+    tau = np.zeros((t.size, 2))
+    on = t <= 0.1
+    tau[on] = np.stack([1.5 * np.sin(np.pi * t[on] / 0.1), -0.8 * np.sin(2 * np.pi * t[on] / 0.1)], axis=-1)
+    res = simulate_two_link(params(), (t, tau), 1.0, DT, ELEMENTS, MODES, theta0=(0.0, np.pi / 2), energy=True,
+                            output_every=10, tol=1e-13)
+    E = (res.channels["kinetic_energy"] + res.channels["potential_energy"])[res.time >= 0.1]
+    report["energy_drift"] = float(np.abs(E / E[0] - 1).max())
+    print(f"\nfree undamped arm, 0.9 s after the pulses (Newton tol 1e-13): max |E/E0 - 1| = "
+          f"{report['energy_drift']:.2e}")
+    # 6. timings in this process: one replay of 4 s against exudyn's converged run (0.1 s timed, x 40, x 2 runs)
+    wall = time.perf_counter()
+    replay(case)
+    ours = time.perf_counter() - wall
+    ex = run_exudyn(case, 64, 1.25e-5, 1e8, t_end=0.1)
+    exudyn = ex["wall_time"] * T_END / 0.1
+    report["timing"] = {"ours_4s": ours, "exudyn_64el_4s_estimated": exudyn, "ratio_one_run": exudyn / ours,
+                        "ratio_extrapolated_pair": 2 * exudyn / ours}
+    print(f"\ntiming: ours {ours:.1f} s per 4 s replay; exudyn 64 el, h = 1.25e-5 s: {exudyn:.0f} s per run "
+          f"(0.1 s timed x 40); ratio {exudyn / ours:.0f} (one run), {2 * exudyn / ours:.0f} (the EA pair)")
+    out.write_text(json.dumps(report, indent=1))
+    print(f"\nwritten {out}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
