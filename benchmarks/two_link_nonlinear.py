@@ -7,7 +7,7 @@ Usage::
 
 ``reference`` runs flexsim's exudyn backend (ANCF cable elements, generalized-α
 ρ∞ = 0.9) on the 90° slew of Damaren (1998), 4 s, with and without the
-multisine (:mod:`flexsim.model.flexible.slew`), at EA and EA/2, and stores
+multisine (:mod:`flexsim.simulate.slew`), at EA and EA/2, and stores
 the runs under ``/tmp/flexsim_twolink_ref`` (never in the repository; a run of
 64 elements per link at h = 1.25e-5 s takes minutes). The inextensible limit is
 the extrapolation 2·y(EA) − y(EA/2) (``shared/notes/exudyn.md``, sec. c).
@@ -26,14 +26,16 @@ import sys
 import time
 from pathlib import Path
 
-# small matrices: threaded BLAS only adds contention on a shared machine (set before numpy loads)
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# small matrices: threaded BLAS only adds contention on a shared machine (set before numpy loads);
+# only when run as a script, so that a test importing this module leaves its environment alone
+if __name__ == "__main__":
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
 from flexsim.files import modelfile  # noqa: E402
 from flexsim.model.flexible.arm import Terms  # noqa: E402
-from flexsim.model.flexible.slew import slew_torques  # noqa: E402
+from flexsim.simulate.slew import slew_torques  # noqa: E402
 from flexsim.simulate.two_link_nonlinear import simulate_two_link  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

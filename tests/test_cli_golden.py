@@ -3,9 +3,11 @@ channels of the shipped models, scenarios and the example measurement, held agai
 
 The snapshots in ``tests/golden/`` were made by the code of 2026-12-17 before the package was regrouped into
 stage folders (issue "One pipeline you can see"); a change that alters a number must say why and regenerate them
-with ``python tests/test_cli_golden.py --regenerate``. Tolerance: 1e-6 relative to the larger magnitude (plus
-1e-12 absolute), since the same arithmetic reordered moves least-squares fits and identified modes by far less
-than that, while any change of the physics or of the numerical method moves them by more.
+with ``python tests/test_cli_golden.py --regenerate``. Tolerance: 1e-5 relative to the larger magnitude (plus
+1e-12 absolute). The same arithmetic reordered moves least-squares fits and identified modes by less than 1e-7;
+the eigenvalues of the non-normal closed loop move by 1.5e-6 relative when only the BLAS thread count changes
+(measured: ``poles_force`` with OPENBLAS_NUM_THREADS=1 against the default); a change of the physics or of the
+numerical method moves them by more (the FE loop's poles differ from the exact ones by 6e-5 at 32 elements).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 GOLDEN = REPO / "tests" / "golden"
 SHARED = next((p / "data" for p in (REPO.parent / "shared", REPO.parents[1] / "shared") if (p / "data").is_dir()),
               REPO.parent / "shared" / "data")
-RTOL, ATOL = 1e-6, 1e-12
+RTOL, ATOL = 1e-5, 1e-12
 #: keys whose values depend on the machine, the clock or the working directory
 VOLATILE = {"measurement", "model_path", "wall_time", "elapsed", "path", "seconds", "created"}
 

@@ -13,7 +13,7 @@ from flexsim.model import kinematics
 from flexsim.model.arms import two_link
 from flexsim.model.flexible.arm import Terms, two_link_arm
 from flexsim.model.flexible.links import link_modes
-from flexsim.model.flexible.slew import slew_torques
+from flexsim.simulate.slew import slew_torques
 from flexsim.simulate import driver
 from flexsim.simulate.integrators.nonlinear import GaussLegendre
 from flexsim.simulate.two_link_nonlinear import simulate_two_link

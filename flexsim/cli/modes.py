@@ -12,7 +12,7 @@ import math
 from flexsim.cli.common import parse_assignments, print_json
 from flexsim.errors import FlexsimError
 from flexsim.files import modelfile
-from flexsim.linear.frequencies import frequencies
+from flexsim.studies.frequencies import frequencies
 from flexsim.model.arms.two_link import DEFAULT_CONFIGURATION
 
 #: configuration keys of the two-link arm -> index in θ̄

@@ -1,1 +1,1 @@
-"""Linear analysis of an assembled model: state space, statics, natural frequencies, closed-loop poles."""
+"""Linear analysis of an assembled model: the one state-space form, exact discretization, statics, natural frequencies."""

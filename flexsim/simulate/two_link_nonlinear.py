@@ -10,7 +10,7 @@ the sample interval so that every step sees one straight line.
 Examples
 --------
 >>> from flexsim.files import modelfile
->>> from flexsim.model.flexible.slew import slew_torques
+>>> from flexsim.simulate.slew import slew_torques
 >>> params = modelfile.load("models/damaren1998.toml").params
 >>> result = simulate_two_link(params, slew_torques(params, 4.0, 1e-3), t_end=4.0, dt=1e-3)  # doctest: +SKIP
 >>> result.channels["tip_x"][-1]  # doctest: +SKIP

@@ -1,1 +1,1 @@
-"""Studies made of many runs: refinement against exact solutions, parameter sweeps."""
+"""Studies made of many runs or of a whole scenario: refinement against exact solutions, closed-loop poles, parameter sweeps."""
