@@ -83,6 +83,9 @@ class StateSpace:
         The nonlinear forces, each with ``dofs`` (indices into q) and ``local(t, q_d, v_d)``.
     force_slices
         Slice of the force vector f of each force.
+    mu_x, mu_r
+        The multipliers as functions of the state and the inputs, mu = mu_x x + mu_r r (+ the forces' part),
+        shapes (m, nx), (m, nr).
     """
 
     A: np.ndarray
@@ -98,6 +101,8 @@ class StateSpace:
     E: np.ndarray
     forces: tuple = ()
     force_slices: tuple = ()
+    mu_x: np.ndarray | None = None
+    mu_r: np.ndarray | None = None
 
     @property
     def nx(self) -> int:
@@ -218,7 +223,8 @@ def state_space(model: Model, outputs: Sequence[str] | None = None) -> StateSpac
         E[:nf] = Qx[sel]
         E[nf:] = Vx[sel]
     return StateSpace(A=A, B=B, C=C, D=D, outputs=tuple(names), inputs=tuple(model.inputs), Z=Z, n1=n1,
-                      B_f=B_f, D_f=D_f, E=E, forces=tuple(forces), force_slices=tuple(slices))
+                      B_f=B_f, D_f=D_f, E=E, forces=tuple(forces), force_slices=tuple(slices),
+                      mu_x=mu_x, mu_r=mu_r)
 
 
 def poles(model: Model) -> np.ndarray:

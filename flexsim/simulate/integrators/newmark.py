@@ -13,7 +13,12 @@ are stepped with the same γ (the trapezoidal rule for γ = 1/2):
 z_{n+1} = z_n + h [(1 − γ) z'_n + γ z'_{n+1}].
 
 For a linear model the step is a fixed linear map of (state, r_n, r_{n+1});
-it is formed once (one LU factorization) and applied in a tight loop.
+it is formed once (one LU factorization), restricted to the states that
+satisfy the constraints, diagonalized once and stepped mode by mode, O(n)
+per step (:mod:`flexsim.simulate.integrators.modal`); when its eigenvectors
+are ill-conditioned (a rigid-body mode's Jordan block) the dense map is
+applied in a tight loop instead. ``metadata["stats"]["linear_path"]`` says
+which ran.
 Nonlinear forces are handled by Newton iterations on the same matrix plus
 their Jacobians.
 
@@ -36,10 +41,12 @@ import numpy as np
 import scipy.linalg as la
 
 from flexsim.errors import IntegrationError
+from flexsim.linear.statespace import constraint_basis
 from flexsim.model.form import Model
 from flexsim.registry import Parameter
 from flexsim.result import Result
 from flexsim.simulate.integrators.base import InputFunction, register_integrator
+from flexsim.simulate.integrators.modal import ModalRecurrence, balanced, energy_coordinates
 
 #: progress(fraction_done, t) is called about twice a second on long runs
 ProgressCallback = Callable[[float, float], None]
@@ -354,9 +361,9 @@ class NewmarkFamily:
         i = np.cumsum([0, n2, n2, n2, m, n1, n1])
         return [slice(i[k], i[k + 1]) for k in range(6)]
 
-    def _check_stable(self, P: np.ndarray) -> None:
-        """Reject a linear recurrence that grows: spectral radius of P beyond 1."""
-        rho = np.max(np.abs(la.eigvals(P)))
+    def _check_stable(self, P: np.ndarray, rho: float | None = None) -> None:
+        """Reject a linear recurrence that grows: spectral radius of P (or ``rho``) beyond 1."""
+        rho = np.max(np.abs(la.eigvals(P))) if rho is None else rho
         if rho > 1.0 + 1e-8:
             self.status = "failed"
             if self.beta >= 0.5 * self.gamma >= 0.25:
@@ -409,26 +416,77 @@ class NewmarkFamily:
             L, L_r, E = self._lifting()
             P, Q0, Q1 = E @ P @ L, E @ (P @ L_r + Q0), E @ Q1
             lift = (L, L_r, E)
-        self._check_stable(P)
-        s = self.state.copy() if lift is None else lift[2] @ self.state
+        s0 = self.state.copy() if lift is None else lift[2] @ self.state
+        modal = self._modal(P, Q0, Q1, lifted=lift is not None)
+        if modal is not None:
+            rec, T, Tinv = modal
+            self._check_stable(P, rec.spectral_radius)
+            try:
+                X, s = rec.run(Tinv @ s0, R, every)
+            except FloatingPointError:
+                self.status = "failed"
+                self.message = "non-finite state"
+                raise IntegrationError(self.message + ": reduce the time step") from None
+            X, s = X @ T.T, T @ s
+            self.stats["linear_path"] = "modal"
+            self.stats["eigenvector_condition"] = rec.condition
+            if progress is not None:
+                progress(1.0, self.t + n_steps * self.h)
+        else:
+            self._check_stable(P)
+            X, s = self._dense_recurrence(P, Q0, Q1, s0, n_steps, R, every, progress)
+            self.stats["linear_path"] = "dense"
+        if lift is None:
+            states[:] = X
+        else:
+            L, L_r, _ = lift
+            states[:] = X @ L.T + R[::every][: X.shape[0]] @ L_r.T
+            s = L @ s + L_r @ R[-1]
         states[0] = self.state
+        self.state = s
+        self.t = self.t + n_steps * self.h
+        self.r_now = R[-1]
+        self.stats["steps"] += n_steps
+
+    def _modal(self, P, Q0, Q1, lifted: bool):
+        """(ModalRecurrence, T, Tinv) of the step map in coordinates ξ = Tinv x, x = T ξ; or None (dense path).
+
+        With the lifting, x = (q, v, z) and every step leaves G q = G v = 0, so
+        x = diag(Z, Z, I) (p, p', z) with Z the orthonormal null-space basis of
+        G; this removes the zero eigenvalues of the constrained coordinates.
+        Then (p, p', z) are scaled so that the eigenvectors are well
+        conditioned: by the energy norm, p̃ = L_Kᵀ p, ṽ = L_Mᵀ p' with the
+        Cholesky factors of the reduced K and M when both are symmetric
+        positive definite (the undamped step map is then orthogonal, cond = 1),
+        otherwise by a diagonal balancing (LAPACK ``dgebal``).
+        """
+        nx = P.shape[0]
+        T, Tinv = np.eye(nx), np.eye(nx)
+        if lifted:
+            n2, _, n1 = self.sizes
+            Z = constraint_basis(self.blocks.G) if self.m_pos else np.eye(n2)
+            T = la.block_diag(Z, Z, np.eye(n1))
+            S, Sinv = energy_coordinates(Z.T @ self.blocks.M @ Z, Z.T @ self.blocks.K @ Z, n1)
+            T, Tinv = T @ Sinv, S @ T.T
+        Pr = Tinv @ P @ T
+        scale = balanced(Pr)   # D⁻¹ Pr D, D = diag(scale)
+        Pr = Pr * scale[None, :] / scale[:, None]
+        T, Tinv = T * scale[None, :], Tinv / scale[:, None]
+        rec = ModalRecurrence.of(Pr, Tinv @ Q0, Tinv @ Q1)
+        return None if rec is None else (rec, T, Tinv)
+
+    def _dense_recurrence(self, P, Q0, Q1, s, n_steps, R, every, progress):
+        """s_{k+1} = P s_k + Q0 r_k + Q1 r_{k+1} by the dense product, in chunks (the fallback)."""
+        out = [s.copy()]
         chunk = 2048
         last = _time.perf_counter()
-        row = 1
-        rows: list[tuple[int, int]] = []  # (row in states, step index) of lifted rows
         for start in range(0, n_steps, chunk):
             stop = min(start + chunk, n_steps)
             W = R[start:stop] @ Q0.T + R[start + 1 : stop + 1] @ Q1.T
             for j in range(stop - start):
                 s = P @ s + W[j]
-                k = start + j + 1
-                if k % every == 0:
-                    if lift is None:
-                        states[row] = s
-                    else:
-                        states[row, : s.size] = s
-                        rows.append((row, k))
-                    row += 1
+                if (start + j + 1) % every == 0:
+                    out.append(s)
             if not np.all(np.isfinite(s)):
                 self.status = "failed"
                 self.message = f"non-finite state at t = {self.t + stop * self.h:.6g} s"
@@ -436,19 +494,7 @@ class NewmarkFamily:
             if progress is not None and _time.perf_counter() - last > 0.5:
                 progress(stop / n_steps, self.t + stop * self.h)
                 last = _time.perf_counter()
-        if lift is not None and rows:
-            L, L_r, _ = lift
-            idx = np.array([r for r, _ in rows])
-            ks = np.array([k for _, k in rows])
-            x = states[idx, : s.size].copy()
-            states[idx] = x @ L.T + R[ks] @ L_r.T
-            s = L @ s + L_r @ R[-1]
-        elif lift is not None:
-            s = lift[0] @ s + lift[1] @ R[-1]
-        self.state = s
-        self.t = self.t + n_steps * self.h
-        self.r_now = R[-1]
-        self.stats["steps"] += n_steps
+        return np.array(out), s
 
     def _run_general(self, n_steps, every, states, progress) -> None:
         states[0] = self.state

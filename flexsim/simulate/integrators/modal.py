@@ -1,0 +1,167 @@
+"""A constant linear recurrence x_{k+1} = P x_k + Q0 r_k + Q1 r_{k+1} stepped in modal coordinates, O(n) per step.
+
+With P = V diag(λ) V⁻¹ (one eigen-decomposition) the recurrence splits into
+scalar ones, ξ_{k+1} = λ ξ_k + w_k with w_k = V⁻¹ (Q0 r_k + Q1 r_{k+1}), each
+a first-order recursive filter run in compiled code over all the steps
+(``scipy.signal.lfilter``), so no Python loop runs per step. P is real: its
+complex eigenvalues come in conjugate pairs with conjugate eigenvectors
+(LAPACK ``dgeev``), and a pair contributes 2 Re(v ξ) to x; only one mode of
+each pair is stepped, so the states stay real and the work is that of the
+real 2×2 blocks.
+
+The recurrence is the same map as the dense product P x_k (the same numbers
+in exact arithmetic); in floating point the change of basis costs about
+cond(V) units of round-off, so :meth:`ModalRecurrence.of` declines (returns
+None) when V is ill-conditioned, e.g. for the Jordan block of a rigid-body
+mode, and the caller keeps the dense product.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as la
+from scipy.signal import lfilter
+
+#: largest cond(V) accepted: the closed Liu loop (cond 2.5e6 at 32 elements after balancing) moved its
+#: control input by 7e-7 of its peak against the dense product, the open loop (cond 1e2) by 7e-10 at most
+MAX_CONDITION = 1e4
+#: steps filtered per chunk (bounds the memory of the modal inputs)
+CHUNK = 8192
+
+
+@dataclass(frozen=True)
+class ModalRecurrence:
+    """The recurrence x_{k+1} = V Λ V⁻¹ x_k + V (W0 r_k + W1 r_{k+1}) on one mode of each conjugate pair.
+
+    Attributes
+    ----------
+    lam
+        Eigenvalues stepped (real ones and the upper one of each pair), shape (k,).
+    V
+        Their eigenvectors, shape (nx, k); ``weight`` is 1 (real) or 2 (pair).
+    Vinv
+        The matching rows of V⁻¹, shape (k, nx).
+    W0, W1
+        Modal input matrices, shape (k, nr).
+    weight
+        1 for a real mode, 2 for a conjugate pair, shape (k,).
+    W_inner
+        Modal input matrices of inputs sampled inside the step (at t_k + c h, 0 < c < 1), each (k, nr).
+    condition
+        cond(V) of the full eigenvector matrix (1-norm).
+    """
+
+    lam: np.ndarray
+    V: np.ndarray
+    Vinv: np.ndarray
+    W0: np.ndarray
+    W1: np.ndarray
+    weight: np.ndarray
+    condition: float
+    W_inner: tuple = ()
+
+    @property
+    def spectral_radius(self) -> float:
+        return float(np.max(np.abs(self.lam))) if self.lam.size else 0.0
+
+    @classmethod
+    def of(cls, P: np.ndarray, Q0: np.ndarray, Q1: np.ndarray, max_condition: float = MAX_CONDITION):
+        """Diagonalize P; None when its eigenvectors are too ill-conditioned (cond(V) > ``max_condition``)."""
+        lam, V = la.eig(P)
+        return cls.from_eig(lam, V, Q0, Q1, max_condition=max_condition)
+
+    @classmethod
+    def from_eig(cls, lam, V, Q0, Q1, g0=None, g1=None, step=None, inner=(), max_condition: float = MAX_CONDITION):
+        """From eigenpairs (lam, V) of a real matrix (conjugate pairs adjacent, as ``dgeev`` returns them).
+
+        ``g0``, ``g1`` (shape (nx,), optional) scale the modal inputs mode by mode,
+        w_k = g0 (V⁻¹ Q0) r_k + g1 (V⁻¹ Q1) r_{k+1}, and ``step`` (shape (nx,)) replaces
+        the eigenvalues as the factors of the recurrence: the exact discretization of
+        x' = A x + B r (:mod:`flexsim.simulate.integrators.exact`) passes the eigenpairs
+        of A, Q0 = Q1 = B, its hold weights and step = exp(lam h). ``inner`` are pairs
+        (Q, g) of inputs sampled inside the step, entering as g (V⁻¹ Q) r(t_k + c h).
+        """
+        if lam.size == 0:
+            e = np.zeros(0)
+            return cls(e.astype(complex), np.zeros((0, 0), complex), np.zeros((0, 0), complex),
+                       np.zeros((0, Q0.shape[1]), complex), np.zeros((0, Q0.shape[1]), complex), e, 1.0)
+        try:
+            Vinv = la.inv(V)
+        except la.LinAlgError:
+            return None
+        # 1-norm condition number: O(n²) once V⁻¹ is known (the SVD of cond() would cost as much as eig)
+        condition = float(np.abs(V).sum(axis=0).max() * np.abs(Vinv).sum(axis=0).max())
+        if not np.isfinite(condition) or condition > max_condition:
+            return None
+        keep = lam.imag >= 0
+        # a pair must be exactly conjugate (dgeev guarantees it); otherwise decline
+        upper = np.flatnonzero(lam.imag > 0)
+        if upper.size and (np.any(upper + 1 >= lam.size) or not np.array_equal(lam[upper + 1], np.conj(lam[upper]))):
+            return None
+        W0, W1 = Vinv @ Q0, Vinv @ Q1
+        if g0 is not None:
+            W0, W1 = g0[:, None] * W0, g1[:, None] * W1
+        weight = np.where(lam.imag > 0, 2.0, 1.0)[keep]
+        factors = lam if step is None else np.asarray(step, dtype=complex)
+        W_inner = tuple((g[:, None] * (Vinv @ Q))[keep] for Q, g in inner)
+        return cls(factors[keep], V[:, keep], Vinv[keep], W0[keep], W1[keep], weight, condition, W_inner)
+
+    def run(self, x0: np.ndarray, R: np.ndarray, every: int, inner=()) -> tuple[np.ndarray, np.ndarray]:
+        """States x_k at k = 0, every, 2 every, ... for inputs r_k = R[k], k = 0..n, and the last state x_n.
+
+        ``inner`` holds the inputs inside the steps, one array of shape (n, nr) per
+        matrix of ``W_inner``.
+
+        Returns shapes (n // every + 1, nx) and (nx,). Raises FloatingPointError when a
+        state is not finite (a growing mode).
+        """
+        n = R.shape[0] - 1
+        k_out = np.arange(0, n + 1, every)
+        xi = np.empty((k_out.size, self.lam.size), dtype=complex)
+        state = self.Vinv @ x0.astype(complex)
+        xi[0] = state
+        row = 1
+        for start in range(0, n, CHUNK):
+            stop = min(start + CHUNK, n)
+            w = R[start:stop] @ self.W0.T + R[start + 1 : stop + 1] @ self.W1.T   # w_k, k = start..stop-1
+            for Ri, Wi in zip(inner, self.W_inner):
+                w += Ri[start:stop] @ Wi.T
+            steps = np.arange(start + 1, stop + 1)
+            pick = np.flatnonzero(steps % every == 0)
+            for j, lam in enumerate(self.lam):
+                y = lfilter([1.0], [1.0, -lam], w[:, j], zi=[lam * state[j]])[0]   # ξ_{start+1..stop}
+                xi[row : row + pick.size, j] = y[pick]
+                state[j] = y[-1]
+            row += pick.size
+            if not np.all(np.isfinite(state)):
+                raise FloatingPointError(f"non-finite state at step {stop}")
+        return ((xi * self.weight) @ self.V.T).real, ((state * self.weight) @ self.V.T).real
+
+
+def energy_coordinates(Mr: np.ndarray, Kr: np.ndarray, n1: int) -> tuple[np.ndarray, np.ndarray]:
+    """(S, S⁻¹) of the energy coordinates (p̃, ṽ, z) = S (p, p', z): p̃ = U_K p, ṽ = U_M p', K = U_Kᵀ U_K.
+
+    In these coordinates the free vibration of an undamped model is a rotation
+    (|ξ|² is twice its energy), so its modal basis is orthonormal, cond(V) = 1.
+    When M or K is not symmetric positive definite (a rigid-body mode, a
+    closed loop), S = I.
+    """
+    eye = np.eye(2 * Mr.shape[0] + n1)
+    if not (_symmetric(Mr) and _symmetric(Kr)):
+        return eye, eye
+    try:
+        S = la.block_diag(la.cholesky(Kr), la.cholesky(Mr), np.eye(n1))
+    except la.LinAlgError:
+        return eye, eye
+    return S, la.solve_triangular(S, eye)
+
+
+def balanced(P: np.ndarray) -> np.ndarray:
+    """The diagonal d of the balancing D⁻¹ P D, D = diag(d) (LAPACK ``dgebal``, no permutation)."""
+    return la.matrix_balance(P, permute=False, separate=True)[1][0]
+
+
+def _symmetric(a: np.ndarray) -> bool:
+    return bool(np.allclose(a, a.T, rtol=0.0, atol=1e-12 * max(np.abs(a).max(), 1e-300)))
