@@ -131,3 +131,16 @@ def test_exact_integrator_rejects_a_nonlinear_model():
     nl = replace(model, nonlinear_forces=(lambda t, q, v: (np.zeros_like(q), None, None),))
     with pytest.raises(IntegrationError, match="exact integrator needs a linear model"):
         Exact(nl, 1e-3, lambda t: np.zeros((np.size(t), 1)))
+
+
+@pytest.mark.parametrize("integrator", ["newmark", "exact"])
+def test_channels_alone_equal_the_channels_of_the_kept_states(integrator):
+    _, model = _liu(8)
+    tau = smooth_torque()
+    kw = dict(integrator=integrator, output_every=4)
+    alone = simulate(model, {"hub_torque": tau}, 0.4, 1e-3, **kw)
+    full = simulate(model, {"hub_torque": tau}, 0.4, 1e-3, keep_states=True, **kw)
+    assert alone.metadata["stats"]["linear_path"] == "modal"
+    for name, y in full.channels.items():
+        # the same modal sums in another order: round-off of the change of basis (cond(V) = 25 at 8 elements)
+        np.testing.assert_allclose(alone.channels[name], y, rtol=0, atol=1e-11 * max(np.abs(y).max(), 1e-300))

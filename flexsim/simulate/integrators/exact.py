@@ -129,7 +129,9 @@ class Exact:
         self.r_now = np.asarray(inputs(np.array([self.t])), dtype=float).reshape(1, -1)[0]
         self.stats = {"steps": 0, "factorizations": 0, "newton_iterations": 0}
         self._dense = None
+        wall0 = _time.perf_counter()
         self.recurrence = self._diagonalize()
+        self.stats["setup_time"] = _time.perf_counter() - wall0
         self.stats["linear_path"] = "modal" if self.recurrence is not None else "dense"
 
     def _diagonalize(self):
@@ -208,25 +210,30 @@ class Exact:
         k_out = np.arange(0, n_steps + 1, output_every)
         t_grid = self.t + self.h * np.arange(n_steps + 1)
         R = np.asarray(self.inputs(t_grid), dtype=float).reshape(n_steps + 1, -1)
+        wall1 = _time.perf_counter()
         if self.recurrence is not None:
             rec, T, Tinv = self.recurrence
+            # without kept states only the channels' rows are formed (O(n) per output)
+            out = None if keep_states else self.ss.C[rows] @ T
             try:
-                X, x = rec.run(Tinv @ self.x, R, output_every, self._samples(t_grid[:-1]))
+                X, x = rec.run(Tinv @ self.x, R, output_every, self._samples(t_grid[:-1]), out=out)
             except FloatingPointError:
                 X = None
             if X is not None:
-                X, x = X @ T.T, T @ x
+                X, x = (X if out is not None else X @ T.T), T @ x
         else:
+            out = None
             X, x = self._run_dense(n_steps, R, output_every, progress)
         if X is None or not np.all(np.isfinite(X)):
             self.status = "failed"
             self.message = "non-finite state: the model grows without bound"
             raise IntegrationError(self.message)
+        self.stats["stepping_time"] = _time.perf_counter() - wall1
         self.x, self.t, self.r_now = x, self.t + n_steps * self.h, R[-1]
         self.stats["steps"] += n_steps
         self.status = "finished"
         Rk = R[k_out]
-        y = X @ self.ss.C[rows].T + Rk @ self.ss.D[rows].T
+        y = (X if out is not None else X @ self.ss.C[rows].T) + Rk @ self.ss.D[rows].T
         saved = {}
         if keep_states:
             npp = self.ss.Z.shape[1]

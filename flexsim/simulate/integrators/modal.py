@@ -108,11 +108,12 @@ class ModalRecurrence:
         W_inner = tuple((g[:, None] * (Vinv @ Q))[keep] for Q, g in inner)
         return cls(factors[keep], V[:, keep], Vinv[keep], W0[keep], W1[keep], weight, condition, W_inner)
 
-    def run(self, x0: np.ndarray, R: np.ndarray, every: int, inner=()) -> tuple[np.ndarray, np.ndarray]:
+    def run(self, x0: np.ndarray, R: np.ndarray, every: int, inner=(), out=None) -> tuple[np.ndarray, np.ndarray]:
         """States x_k at k = 0, every, 2 every, ... for inputs r_k = R[k], k = 0..n, and the last state x_n.
 
         ``inner`` holds the inputs inside the steps, one array of shape (n, nr) per
-        matrix of ``W_inner``.
+        matrix of ``W_inner``. With ``out`` (shape (p, nx)) the first array holds
+        out @ x_k instead, shape (n // every + 1, p): O(p k) per output, not O(nx k).
 
         Returns shapes (n // every + 1, nx) and (nx,). Raises FloatingPointError when a
         state is not finite (a growing mode).
@@ -137,7 +138,8 @@ class ModalRecurrence:
             row += pick.size
             if not np.all(np.isfinite(state)):
                 raise FloatingPointError(f"non-finite state at step {stop}")
-        return ((xi * self.weight) @ self.V.T).real, ((state * self.weight) @ self.V.T).real
+        Vout = self.V if out is None else out @ self.V
+        return ((xi * self.weight) @ Vout.T).real, ((state * self.weight) @ self.V.T).real
 
 
 def energy_coordinates(Mr: np.ndarray, Kr: np.ndarray, n1: int) -> tuple[np.ndarray, np.ndarray]:

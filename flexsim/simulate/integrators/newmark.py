@@ -329,15 +329,17 @@ class NewmarkFamily:
         k_out = np.arange(0, n_steps + 1, output_every)
         t_grid = self.t + self.h * np.arange(n_steps + 1)
         R = np.asarray(self.inputs(t_grid), dtype=float).reshape(n_steps + 1, -1)
-        states = np.empty((k_out.size, self.state.size))
+        # a linear run without kept states computes only the channels' rows Cs s (O(n) per output, not O(n²))
+        project = None if keep_states or not self.model.is_linear else Cs
+        states = np.empty((k_out.size, self.state.size if project is None else Cs.shape[0]))
         if self.model.is_linear:
-            self._run_linear(n_steps, R, output_every, states, progress)
+            self._run_linear(n_steps, R, output_every, states, progress, project)
         else:
             self._run_general(n_steps, output_every, states, progress)
         ok = self.status != "failed"
         if ok:
             self.status = "finished"
-        y = states @ Cs.T + R[k_out] @ D.T
+        y = (states if project is not None else states @ Cs.T) + R[k_out] @ D.T
         outputs = {name: y[:, i] for i, name in enumerate(names)}
         saved = {}
         if keep_states:
@@ -409,7 +411,9 @@ class NewmarkFamily:
         E[np.arange(nx), keep] = 1.0
         return L, L_r, E
 
-    def _run_linear(self, n_steps, R, every, states, progress) -> None:
+    def _run_linear(self, n_steps, R, every, states, progress, project=None) -> None:
+        """Step a linear model; fill ``states`` with the states (or ``project`` @ states) at the outputs."""
+        wall0 = _time.perf_counter()
         P, Q0, Q1 = self.linear_step_matrices()
         lift = None
         if self.alpha == 0.0:
@@ -421,28 +425,39 @@ class NewmarkFamily:
         if modal is not None:
             rec, T, Tinv = modal
             self._check_stable(P, rec.spectral_radius)
+            wall1 = _time.perf_counter()
+            # the outputs read x = T ξ (lifted: the full state L x + L_r r) through ``project``
+            out = None
+            if project is not None:
+                out = (project @ lift[0] if lift is not None else project) @ T
             try:
-                X, s = rec.run(Tinv @ s0, R, every)
+                X, s = rec.run(Tinv @ s0, R, every, out=out)
             except FloatingPointError:
                 self.status = "failed"
                 self.message = "non-finite state"
                 raise IntegrationError(self.message + ": reduce the time step") from None
-            X, s = X @ T.T, T @ s
+            X, s = (X if out is not None else X @ T.T), T @ s
             self.stats["linear_path"] = "modal"
             self.stats["eigenvector_condition"] = rec.condition
             if progress is not None:
                 progress(1.0, self.t + n_steps * self.h)
         else:
             self._check_stable(P)
+            wall1 = _time.perf_counter()
             X, s = self._dense_recurrence(P, Q0, Q1, s0, n_steps, R, every, progress)
             self.stats["linear_path"] = "dense"
-        if lift is None:
-            states[:] = X
+        # setup: step matrices, lifting, eigen-decomposition (O(n³) once); stepping: the recurrence
+        self.stats["setup_time"] = wall1 - wall0
+        self.stats["stepping_time"] = _time.perf_counter() - wall1
+        Rk = R[::every][: X.shape[0]]
+        if modal is not None and project is not None:
+            states[:] = X if lift is None else X + Rk @ (project @ lift[1]).T
         else:
-            L, L_r, _ = lift
-            states[:] = X @ L.T + R[::every][: X.shape[0]] @ L_r.T
-            s = L @ s + L_r @ R[-1]
-        states[0] = self.state
+            full = X if lift is None else X @ lift[0].T + Rk @ lift[1].T
+            states[:] = full if project is None else full @ project.T
+        if lift is not None:
+            s = lift[0] @ s + lift[1] @ R[-1]
+        states[0] = self.state if project is None else project @ self.state
         self.state = s
         self.t = self.t + n_steps * self.h
         self.r_now = R[-1]
