@@ -17,6 +17,8 @@ from flexsim.studies import convergence
 def add_parser(sub) -> None:
     p = sub.add_parser("converge", help="refinement study (mesh and step) against the exact solution")
     p.add_argument("file", metavar="MODEL|SCENARIO", help="model file (models/liu2016.toml) or scenario file")
+    p.add_argument("--integrator", default="newmark", choices=("newmark", "hht_alpha", "exact"),
+                   help="time integrator of the step study and the closed-loop study (default newmark)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 
@@ -30,7 +32,7 @@ def run(args) -> int:
         return run_loop(args)
     spec = modelfile.load(args.file)
     freq = convergence.frequency_study(spec)
-    time = convergence.time_study(spec)
+    time = convergence.time_study(spec, integrator=args.integrator)
     if args.json:
         print_json({"frequency_study": freq, "time_study": time})
         return 0
@@ -41,7 +43,9 @@ def run(args) -> int:
     print("  observed order between levels:")
     for k, row in enumerate(freq["observed_order"]):
         print(f"  {freq['elements'][k]:3d}->{freq['elements'][k + 1]:<3d}  " + " ".join(_fmt(o, '{:9.2f}') for o in row))
-    print(f"Time study ({time['input']}, {time['elements']} elements, Newmark average acceleration):")
+    label = {"newmark": "Newmark average acceleration", "hht_alpha": "HHT-alpha",
+             "exact": "exact stepping of the cubic input interpolation"}[args.integrator]
+    print(f"Time study ({time['input']}, {time['elements']} elements, {label}):")
     print("  dt [s]     " + "  ".join(f"{name:>13}" for name in convergence.TIME_CHANNELS))
     for k, dt in enumerate(time["dt"]):
         print(f"  {dt:9.3e}  " + "  ".join(f"{time['max_error'][n][k]:13.3e}" for n in convergence.TIME_CHANNELS))
@@ -51,7 +55,7 @@ def run(args) -> int:
 
 
 def run_loop(args) -> int:
-    sc = scenario.load(args.file)
+    sc = scenario.load(args.file, {"solver.integrator": args.integrator} if args.integrator != "newmark" else {})
     study = convergence.loop_study(sc)
     if args.json:
         print_json({"loop_study": study})
