@@ -24,10 +24,11 @@ def add_parser(sub) -> None:
     p.add_argument("-o", "--output", metavar="REPORT_DIR", help="write a report directory (summary.md, figures, diagnosis.json)")
     p.add_argument("--json", action="store_true",
                    help='print {"verdict": ..., "ranking": [{"effect", "parameters", "uncertainty", "error_before", '
-                        '"error_after", "evidence"}, ...]}')
+                        '"error_after", "evidence"}, ...], "effects": [{"effect", "parameters", "uncertainty"}, ...], '
+                        '"correlation": {...}}')
     p.add_argument("--apply", nargs="?", const="", default=None, metavar="NEW_MODEL",
-                   help="write the model with the winning effect and its fitted parameters to NEW_MODEL "
-                        "(default: <model>+<effect>.toml beside the model file)")
+                   help="write the model with the chosen effects and their fitted parameters to NEW_MODEL "
+                        "(default: <model>+<effect>[+<effect>...].toml beside the model file)")
     p.add_argument("--effects", action="append", metavar="FILE", default=[],
                    help="Python file of user effects, added to the candidates (repeatable)")
     p.add_argument("--candidates", metavar="NAMES",
@@ -63,11 +64,13 @@ def run(args) -> int:
         if diagnosis.winner is None:
             progress(f"--apply: nothing written (verdict {diagnosis.verdict!r})")
         else:
-            target = Path(args.apply) if args.apply else applied.default_path(args.model, diagnosis.winner.candidate.name)
-            text = applied_model_text(spec, diagnosis.winner, args.measurement, name=target.stem, target=target)
+            chosen = diagnosis.effects
+            target = Path(args.apply) if args.apply else applied.default_path(
+                args.model, "+".join(f.candidate.name.replace(":", "_") for f in chosen))
+            text = applied_model_text(spec, chosen, args.measurement, name=target.stem, target=target)
             applied.write_model_text(text, target)
             applied_path = str(target)
-            progress(f"wrote {target}: {spec.name} with {diagnosis.winner.candidate.label}")
+            progress(f"wrote {target}: {spec.name} with {' + '.join(f.candidate.label for f in chosen)}")
     if args.output:
         out = Path(args.output)
         entries, archive = record_history(diagnosis.nominal, spec, args.measurement, out, "diagnose")
@@ -92,6 +95,16 @@ def run(args) -> int:
         params = ", ".join(f"{n} = {v:.4g} ± {fit.uncertainty.get(n, float('nan')):.2g}" for n, v in fit.parameters.items())
         print(f"  {k:2d}. {fit.candidate.label:34s} {params:38s} held-out {fit.score:9.3g}  "
               f"removed {100 * fit.removed:5.1f} %  error after {fit.error_after:.4g}")
+    if len(diagnosis.effects) > 1:
+        print("  chosen set (joint fit on the whole record), in the order chosen:")
+        for fit in diagnosis.effects:
+            params = ", ".join(f"{n} = {v:.4g} ± {fit.uncertainty.get(n, float('nan')):.2g}"
+                               for n, v in fit.parameters.items())
+            print(f"      {fit.candidate.label:34s} {params}")
+    if diagnosis.selection is not None and len(diagnosis.selection.steps) > 1:
+        print("  search (held-out error in noise units after each step):")
+        for step in diagnosis.selection.steps:
+            print(f"      {step.action:40s} {step.score:9.3g}")
     if applied_path:
         print(f"model with the effect: {applied_path}")
     if args.output:

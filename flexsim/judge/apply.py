@@ -12,9 +12,10 @@ from flexsim.judge.candidates import CandidateFit
 from flexsim.judge.verdict import format_parameters
 
 
-def applied_model_text(spec, fit: CandidateFit, measurement_path: str = "", name: str | None = None,
-                       target=None) -> str:
-    """The model file's text with the fitted effect appended as an ``[[effects]]`` table, under a new name.
+def applied_model_text(spec, fit: CandidateFit | list[CandidateFit], measurement_path: str = "",
+                       name: str | None = None, target=None) -> str:
+    """The model file's text with the fitted effect (or the chosen set, in order) appended as ``[[effects]]``
+    tables, under a new name.
 
     The original text (comments included) is kept; only its top-level ``name``
     (before the first table) is replaced, or added. A spec without text (built
@@ -22,7 +23,8 @@ def applied_model_text(spec, fit: CandidateFit, measurement_path: str = "", name
     (relative to ``target``, the new file's path) so that the new file loads
     without ``--effects``.
     """
-    new_name = name or f"{spec.name}+{fit.candidate.name.replace(':', '_')}"
+    fits = list(fit) if isinstance(fit, (list, tuple)) else [fit]
+    new_name = name or spec.name + "".join(f"+{f.candidate.name.replace(':', '_')}" for f in fits)
     text = spec.text or _spec_text(spec)
     first_table = re.search(r"(?m)^\s*\[", text)
     head, tail = (text[: first_table.start()], text[first_table.start():]) if first_table else (text, "")
@@ -33,8 +35,16 @@ def applied_model_text(spec, fit: CandidateFit, measurement_path: str = "", name
     text = head + tail
     if not text.endswith("\n"):
         text += "\n"
+    lines = []
+    for k, fit in enumerate(fits):
+        lines += _effect_lines(fit, measurement_path, target, joint=len(fits) > 1 and k == 0)
+    return text + "\n".join(lines) + "\n"
+
+
+def _effect_lines(fit: CandidateFit, measurement_path: str, target, joint: bool) -> list[str]:
     lines = ["", f"# added by flexsim diagnose {__version__} --apply"
-             + (f", fitted to {measurement_path}" if measurement_path else ""),
+             + (f", fitted to {measurement_path}" if measurement_path else "")
+             + ("; the effects below were fitted jointly" if joint else ""),
              f"# {format_parameters(fit)}", "[[effects]]", f"name = {_toml_value(fit.candidate.name)}"]
     module = sys.modules.get(type(fit.candidate.effect).__module__)
     if module is not None and not module.__name__.startswith("flexsim.") and getattr(module, "__file__", None):
@@ -47,7 +57,7 @@ def applied_model_text(spec, fit: CandidateFit, measurement_path: str = "", name
         v = fit.parameters[p.name]
         lines.append(f"{_toml_key(p.name)} = {v!r}{' ' * max(1, 24 - len(repr(v)) - len(p.name))}# [{p.unit}] ± "
                      f"{fit.uncertainty.get(p.name, float('nan')):.2g}")
-    return text + "\n".join(lines) + "\n"
+    return lines
 
 
 def _spec_text(spec) -> str:

@@ -30,6 +30,10 @@ class Candidate:
     def name(self) -> str:
         return self.effect.name
 
+    def declarations(self, values: dict) -> list[dict]:
+        """The ``[[effects]]`` tables of this candidate with parameter ``values``."""
+        return [{"name": self.name, **self.options, **values}]
+
 
 @dataclass
 class CandidateFit:

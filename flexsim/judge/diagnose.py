@@ -68,17 +68,18 @@ from flexsim.errors import FlexsimError, PluginError
 from flexsim.files import modelfile
 from flexsim.judge.apply import applied_model_text
 from flexsim.judge.candidates import Candidate, CandidateFit, candidates
+from flexsim.judge.combine import Selection, select
 from flexsim.judge.configuration import with_measured_configuration
 from flexsim.judge.compare import Comparison, check_compatible, compare, compared_outputs, finite_json
 from flexsim.judge.fit import FitFailure, Job, Problem, channel_ratio, fit_one, fit_parameters, fit_stops
 from flexsim.judge.refine import converged_replay
 from flexsim.judge.residuals import NOISE_MATCH, channel_scales, rms
-from flexsim.judge.verdict import EXPLAINED, criteria_text, describe, evidence
+from flexsim.judge.verdict import EXPLAINED, LEFT, criteria_text, describe, evidence, leftover
 from flexsim.model.effects import _LOADED_FILES, get_effect, load_user_effects
 from flexsim.model.form import Model
 from flexsim.pool import Pool, blas_threads
 
-__all__ = ["NOISE_MATCH", "EXPLAINED", "REFIT", "Diagnosis", "applied_model_text", "criteria_text", "diagnose"]
+__all__ = ["NOISE_MATCH", "EXPLAINED", "LEFT", "REFIT", "Diagnosis", "applied_model_text", "criteria_text", "diagnose"]
 
 #: candidates fitted again on the whole record
 REFIT = 3
@@ -130,6 +131,14 @@ class Diagnosis:
     model_name: str = "model"
     seconds: float = 0.0
     skipped: list[str] = field(default_factory=list)
+    selection: Selection | None = None
+
+    @property
+    def effects(self) -> list[CandidateFit]:
+        """The chosen set, in the order chosen (empty for "none" and "unexplained"); a single effect is a set of one."""
+        if self.winner is None or self.selection is None:
+            return []
+        return list(self.selection.fits)
 
     @property
     def error_before(self) -> float:
@@ -154,6 +163,9 @@ class Diagnosis:
                 for fit in self.ranking
                 if not fit.failure
             ],
+            "effects": [{"effect": f.candidate.name, "parameters": dict(f.parameters), "uncertainty": dict(f.uncertainty)}
+                        for f in self.effects],
+            "correlation": dict(self.selection.correlation) if self.effects and self.selection else {},
         })
 
     def to_dict(self) -> dict:
@@ -180,6 +192,12 @@ class Diagnosis:
                 for f in self.ranking
             ],
             "skipped": self.skipped,
+            "search": None if self.selection is None else {
+                "steps": [st.to_json() for st in self.selection.steps],
+                "set": [{"effect": f.candidate.name, "label": f.candidate.label, "options": f.candidate.options,
+                         "parameters": f.parameters, "uncertainty": f.uncertainty} for f in self.selection.fits],
+                "identifiability": list(self.selection.notes),
+                "heldout_score": self.selection.score, "removed": self.selection.removed},
         }
         return finite_json(out)
 
@@ -340,11 +358,17 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
             if fit is best and verdict == best.candidate.name:
                 _refine_nuisance(problem, fit, model0, S, Y, outputs, say)
 
-        winner = best if verdict not in ("none", "unexplained") else None
+        # several effects at once: forward selection with backward checks (flexsim.judge.combine)
+        selection = None
+        if not matched and best is not None:
+            selection = select(job, problem, model0, fits, say)
+            verdict = selection.fits[0].candidate.name if selection.removed >= EXPLAINED else "unexplained"
         final = None
-        if winner is not None:
-            say(f"verifying {winner.candidate.label} on a converged mesh")
-            declared = replace(spec, effects=tuple(spec.effects) + (winner.declaration(),))
+        if selection is not None:
+            chosen = selection.fits
+            label = " + ".join(f.candidate.label for f in chosen)
+            say(f"verifying {label} on a converged mesh")
+            declared = replace(spec, effects=tuple(spec.effects) + tuple(f.declaration() for f in chosen))
 
             def build_winner(n: int) -> Model:
                 return modelfile.build(replace(declared, elements=int(n)))
@@ -352,19 +376,30 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
             rep1, conv1, model1 = converged_replay(build_winner, measurement, elements,
                                                    outputs, tolerance=tolerance, max_elements=max_elements,
                                                    refine=refine, progress=say)
-            final = compare(model1, measurement, rep1, conv1, f"{spec.name} + {winner.candidate.label}",
-                            "", modes=modes, replay_modes=False)
-            winner.full = {c: (final.channels[c].error, final.channels[c].error_noise) for c in outputs}
+            final = compare(model1, measurement, rep1, conv1, f"{spec.name} + {label}",
+                            "", modes=modes and verdict != "unexplained", replay_modes=False)
+            for f in chosen:
+                f.full = {c: (final.channels[c].error, final.channels[c].error_noise) for c in outputs}
+            far = [c for c in outputs if final.channels[c].error_noise > LEFT]
+            if far and verdict != "unexplained":
+                say(f"{label} leaves {', '.join(far)} above {LEFT} x noise: unexplained")
+                verdict = "unexplained"
+        winner = selection.fits[0] if verdict not in ("none", "unexplained") else None
 
         heldout_nominal = dict(zip(outputs, map(float, heldout0)))
         for fit in fits:
             fit.evidence = evidence(fit, nominal, heldout_nominal, t_split, final if fit is winner else None)
-        description = describe(verdict, best, nominal, heldout_nominal, fits)
+        if winner is not None:
+            for f in selection.fits:
+                f.evidence = evidence(f, nominal, heldout_nominal, t_split, final)
+        description = describe(verdict, best, nominal, heldout_nominal, fits, selection,
+                               leftover(final, selection) if selection is not None and final is not None else "")
     seconds = _time.perf_counter() - wall0
     say(f"verdict: {verdict} ({seconds:.1f} s)")
     return Diagnosis(verdict=verdict, winner=winner, ranking=fits, nominal=nominal, final=final, split_time=t_split,
                      elements=elements, outputs=list(outputs), noise=dict(sigma), heldout_nominal=heldout_nominal,
-                     description=description, model_name=spec.name, seconds=seconds, skipped=skipped)
+                     description=description, model_name=spec.name, seconds=seconds, skipped=skipped,
+                     selection=selection)
 
 
 # --------------------------------------------------------------------------- candidate fits, serial or in worker processes

@@ -57,7 +57,7 @@ class Problem:
         self.evaluations = 0
 
     def model(self, candidate: Candidate, values: dict) -> Model:
-        return self.base_build([{"name": candidate.name, **candidate.options, **values}])
+        return self.base_build(candidate.declarations(values))
 
     def simulate(self, model: Model, stop: int | None = None) -> np.ndarray:
         if self.U is None:
@@ -114,13 +114,17 @@ def correlation_time(residual: np.ndarray, max_lag: int = 200) -> float:
 
 
 def fit_parameters(problem: Problem, candidate: Candidate, model0: Model, stops: Sequence[int | None],
-         start: dict | None = None, scan: bool = True, nuisance: Sequence = ()) -> tuple[dict, dict, list, np.ndarray]:
+         start: dict | None = None, scan: bool = True, nuisance: Sequence = (), info: dict | None = None,
+         max_nfev: int = MAX_NFEV) -> tuple[dict, dict, list, np.ndarray]:
     """Fit a candidate's parameters by least squares on the windows ``stops`` in turn (module docstring).
 
     The scan runs on the first window; each window's fit starts from the
     previous one's. ``nuisance`` options (:class:`EffectOption` with
     ``fit_bounds``) are fitted with the parameters. Returns (values,
-    uncertainty, at_bound, residual of the last window).
+    uncertainty, at_bound, residual of the last window); ``info``, when
+    given, receives ``names``, ``correlation`` (the correlation matrix of the
+    log-parameters, shape (n, n)) and ``jacobian`` (of the last window,
+    columns d(residual)/d log(parameter)).
     """
     effect = candidate.effect
     names = [p.name for p in effect.parameters] + [o.name for o in nuisance]
@@ -183,7 +187,7 @@ def fit_parameters(problem: Problem, candidate: Candidate, model0: Model, stops:
         best = None
         for s0 in (starts if k == 0 else [theta]):
             sol = least_squares(fun, np.clip(s0, lo, hi), jac=jac, bounds=(lo, hi), method="trf", args=(stop,),
-                                max_nfev=MAX_NFEV if k == 0 else MAX_NFEV // 2, xtol=1e-4, ftol=1e-6, gtol=1e-10)
+                                max_nfev=max_nfev if k == 0 else max_nfev // 2, xtol=1e-4, ftol=1e-6, gtol=1e-10)
             if best is None or sol.cost < best.cost:
                 best = sol
         theta = best.x
@@ -197,7 +201,12 @@ def fit_parameters(problem: Problem, candidate: Candidate, model0: Model, stops:
         cov = np.linalg.pinv(J.T @ J) * s2 * tau
         std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
+        cov = np.full((theta.size, theta.size), np.nan)
         std = np.full(theta.size, np.inf)
+    if info is not None:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            corr = cov / np.outer(std, std)
+        info.update(names=names, correlation=np.clip(np.nan_to_num(corr), -1.0, 1.0), jacobian=J)
     values = values_of(theta)
     unc = {n: float(values[n] * s) for n, s in zip(names, std)}
     at_bound = [n for n, t, a, b in zip(names, theta, lo, hi) if t - a < 1e-3 or b - t < 1e-3]
@@ -241,33 +250,37 @@ class Job:
         return Problem(base_build, self.measurement, self.outputs, self.sigma, self.split)
 
 
+def judge(job: Job, problem: Problem, cand, values: dict) -> dict:
+    """Replay the whole record with ``values`` and judge it on the held-out segment (``flexsim.judge.diagnose``,
+    step 4): ``removed``, ``heldout`` (channel -> RMS(e)/σ), ``score`` (with the parameter penalty), ``full``."""
+    outputs, split = job.outputs, job.split
+    S, Y = problem.sigma, problem.Y
+    R = problem.residual(cand, values)
+    r_b = channel_ratio(R[split:])
+    k = len(cand.effect.parameters)
+    n_b = R.shape[0] - split
+    ex0 = float(np.sum(excess(job.heldout0, n_b)))
+    if ex0 > 0:
+        removed = 1.0 - float(np.sum(excess(r_b, n_b))) / ex0
+    else:  # the nominal error is all in the fit segment: judge on the whole record
+        n_all = R.shape[0]
+        ex_all = float(np.sum(excess(job.full0, n_all)))
+        removed = (1.0 - float(np.sum(excess(channel_ratio(R), n_all))) / ex_all) if ex_all > 0 else 0.0
+    return dict(
+        removed=removed, heldout=dict(zip(outputs, map(float, r_b))),
+        score=float(np.sqrt(np.mean(r_b**2))) * PARAMETER_PENALTY ** max(0, k - 1),
+        full={c: (rms(R[:, j] * S[j]) / (rms(Y[:, j]) or 1.0), float(rms(R[:, j]))) for j, c in enumerate(outputs)},
+    )
+
+
 def fit_one(job: Job, problem: Problem, model0: Model, cand: Candidate) -> dict:
     """Fit one candidate on the fit segment and judge it on the held-out one; plain data (it crosses processes)."""
     t0 = _time.perf_counter()
     n0 = problem.evaluations
     out: dict = {"key": cand.key}
-    outputs, split = job.outputs, job.split
-    S = problem.sigma
-    Y = problem.Y
     try:
         values, unc, at_bound, _ = fit_parameters(problem, cand, model0, job.stops)
-        R = problem.residual(cand, values)
-        r_b = channel_ratio(R[split:])
-        k = len(cand.effect.parameters)
-        n_b = R.shape[0] - split
-        ex0 = float(np.sum(excess(job.heldout0, n_b)))
-        if ex0 > 0:
-            removed = 1.0 - float(np.sum(excess(r_b, n_b))) / ex0
-        else:  # the nominal error is all in the fit segment: judge on the whole record
-            n_all = R.shape[0]
-            ex_all = float(np.sum(excess(job.full0, n_all)))
-            removed = (1.0 - float(np.sum(excess(channel_ratio(R), n_all))) / ex_all) if ex_all > 0 else 0.0
-        out.update(
-            parameters=values, uncertainty=unc, at_bound=at_bound, removed=removed,
-            heldout=dict(zip(outputs, map(float, r_b))),
-            score=float(np.sqrt(np.mean(r_b**2))) * PARAMETER_PENALTY ** max(0, k - 1),
-            full={c: (rms(R[:, j] * S[j]) / (rms(Y[:, j]) or 1.0), float(rms(R[:, j]))) for j, c in enumerate(outputs)},
-        )
+        out.update(parameters=values, uncertainty=unc, at_bound=at_bound, **judge(job, problem, cand, values))
     except (FitFailure, PluginError, FlexsimError) as exc:
         out["failure"] = str(exc)
     out["evaluations"] = problem.evaluations - n0

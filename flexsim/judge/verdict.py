@@ -13,6 +13,8 @@ from flexsim.judge.residuals import NOISE_MATCH
 
 #: share of the held-out excess error the best candidate must remove to be named
 EXPLAINED = 0.9
+#: RMS residual [noise_std] over the whole record that no channel may keep once the chosen set is applied
+LEFT = 1.5
 
 
 def criteria_text() -> str:
@@ -22,7 +24,10 @@ def criteria_text() -> str:
             f"per parameter beyond the first) when it removes at least {100 * EXPLAINED:.0f} % of the held-out excess "
             f"error sum_c sqrt(max(r_c^2 - 1 - delta, 0)), r_c = RMS(residual)/noise_std on the held-out segment, "
             f"delta = 3 sqrt(2/n) the spread of r_c^2 for n samples of white noise; "
-            f"otherwise 'unexplained'")
+            f"otherwise 'unexplained'; when the best single candidate leaves held-out error above the noise, "
+            f"effects are added by forward selection (joint refits, backward checks) and the verdict is the first "
+            f"effect of the set; 'unexplained' also when the set leaves a channel above {LEFT} noise_std over the "
+            f"whole record (nothing is applied then)")
 
 
 def format_parameters(fit: CandidateFit) -> str:
@@ -81,7 +86,25 @@ def residual_description(comparison: Comparison) -> str:
     return "; ".join(parts)
 
 
-def describe(verdict: str, best: CandidateFit | None, nominal: Comparison, heldout0: dict, fits) -> str:
+def leftover(final: Comparison, selection) -> str:
+    """What the chosen set leaves above :data:`LEFT` noise_std: channels, windows, bands, and whether it looks
+    like a sensor-only effect (that channel alone is off while the others match) or a missing dynamic."""
+    far = [c for c in final.channels.values() if c.error_noise > LEFT]
+    if not far:
+        return ""
+    label = " + ".join(f.candidate.label for f in selection.fits)
+    near = [c for c in final.channels.values() if c.error_noise <= LEFT]
+    if len(far) == 1 and near:
+        kind = (f"only {far[0].name} is off while {', '.join(c.name for c in near)} match: it looks like a "
+                f"sensor-only effect on {far[0].name} (a filter, offset or nonlinearity of that sensor)")
+    else:
+        kind = ("several channels are off together: it looks like a missing dynamic (a lag or a resonance the "
+                "candidates lack)")
+    return f"with {label} applied, left: {residual_description(final)}; {kind}"
+
+
+def describe(verdict: str, best: CandidateFit | None, nominal: Comparison, heldout0: dict, fits,
+             selection=None, left: str = "") -> str:
     """Why the verdict (:func:`criteria_text`), in a few sentences; for 'unexplained', what the residual looks like."""
     if verdict == "none":
         text = (f"nothing is missing: the nominal model matches every channel to within {NOISE_MATCH} noise_std ("
@@ -92,13 +115,27 @@ def describe(verdict: str, best: CandidateFit | None, nominal: Comparison, heldo
         return text
     residual = residual_description(nominal)
     if verdict == "unexplained":
+        if left:
+            return (f"the error is unexplained: the best set of candidates leaves a channel above {LEFT} x noise; "
+                    f"{left}; the nominal residual: {residual}")
         if best is None:
             return "the error is unexplained: no candidate could be fitted; the nominal residual: " + residual
         return (f"the error is unexplained: the best candidate, {best.candidate.label}, removes only "
                 f"{100 * best.removed:.0f} % of the held-out excess error (at least {100 * EXPLAINED:.0f} % needed); "
                 f"the nominal residual: {residual}")
+    if selection is not None and len(selection.fits) > 1:
+        steps = "; ".join(f"{st.action}: {st.score:.3g}" for st in selection.steps)
+        text = (" + ".join(f.candidate.label for f in selection.fits) + " explain the error together: they remove "
+                f"{100 * selection.removed:.0f} % of the held-out excess error ("
+                + "; ".join(format_parameters(f) for f in selection.fits)
+                + f"); held-out error [noise_std] after each step: {steps}")
+        if selection.notes:
+            text += "; " + "; ".join(selection.notes)
+        return text
     text = (f"{best.candidate.label} explains the error: it removes {100 * best.removed:.0f} % of the held-out excess "
             f"error ({format_parameters(best)})")
+    if selection is not None and selection.notes:
+        text += "; " + "; ".join(selection.notes)
     left = [f"{c} {v[1]:.3g} x noise" for c, v in best.full.items() if v[1] > 1.5]
     if left:
         text += "; some error remains (" + ", ".join(left) + "): apply it and run diagnose again for a second effect"

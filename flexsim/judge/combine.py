@@ -1,0 +1,344 @@
+"""Sets of candidate effects fitted jointly: forward selection on held-out error, with backward checks.
+
+When the best single candidate leaves held-out error above the noise, the
+search adds effects one at a time (``flexsim.judge.diagnose``, step 7):
+
+1. **Forward step.** Each candidate not yet in the set (a different effect
+   kind from every member) is added, and all parameters of the set are
+   fitted jointly on the fit segment (least squares from the members' fitted
+   values and the candidate's single fit: a warm start, no scan). A
+   screening fit of :data:`SCREEN_NFEV` evaluations ranks the trials by their
+   cost on the fit segment; the :data:`TRY` best are fitted on (up to
+   :data:`JOINT_NFEV` evaluations, the others are stopped there) and judged on
+   the held-out segment with the parameter penalty (×1.05 per parameter
+   beyond the first, ``flexsim.judge.fit.PARAMETER_PENALTY``). The trial with
+   the lowest score joins the set when it lowers the set's score.
+2. **Identifiability.** A trial whose parameters correlate with a member's at
+   |ρ| >= :data:`CORRELATED` in the joint fit is not chosen: the data do not
+   separate the two. The report names the pair and the frequency band where
+   their sensitivities differ most (the input should excite it).
+3. **Backward check.** After a step, each earlier member is dropped in turn
+   and the rest refitted; a member whose removal gives a score no worse is
+   dropped (it no longer earns its parameters' penalty).
+4. **Stop** when the held-out excess error Σ_c sqrt((r_c² − 1 − δ)+) of the
+   set is zero (the noise explains what is left), when no trial lowers the
+   score, or at :data:`MAX_EFFECTS` effects.
+
+The set is then fitted again on the whole record (parameters, standard
+uncertainties, their correlation matrix).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from flexsim.errors import FlexsimError, PluginError
+from flexsim.judge.candidates import Candidate, CandidateFit
+from flexsim.judge.fit import FitFailure, Job, Problem, excess, fit_parameters, judge
+
+#: most effects in a set
+MAX_EFFECTS = 3
+#: trials of a forward step fitted fully after the screening (the others are stopped early)
+TRY = 3
+#: least-squares evaluations of a screening fit
+SCREEN_NFEV = 4
+#: |correlation| of two members' parameters above which the data do not separate them
+CORRELATED = 0.95
+#: least-squares evaluations of a joint fit (warm-started)
+JOINT_NFEV = 10
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class JointParameter:
+    """A member's parameter in a joint fit, named ``"<member index>:<parameter>"``."""
+
+    name: str
+    unit: str
+
+
+class JointEffect:
+    """The parameters, bounds and defaults of several effects side by side (the interface :func:`fit_parameters` uses)."""
+
+    options = ()
+
+    def __init__(self, members: Sequence[Candidate]):
+        self.members = tuple(members)
+        self.parameters = [JointParameter(f"{i}:{p.name}", p.unit)
+                           for i, m in enumerate(self.members) for p in m.effect.parameters]
+
+    def _joined(self, tables: list[dict]) -> dict:
+        return {f"{i}:{p.name}": t[p.name] for i, (m, t) in enumerate(zip(self.members, tables))
+                for p in m.effect.parameters}
+
+    def bounds(self, model) -> dict:
+        return self._joined([m.effect.bounds(model) for m in self.members])
+
+    def defaults(self, model) -> dict:
+        return self._joined([m.effect.defaults(model) for m in self.members])
+
+
+@dataclass(frozen=True)
+class Combination:
+    """Several candidates applied together; quacks like :class:`Candidate` for :class:`Problem` and the fits."""
+
+    members: tuple[Candidate, ...]
+    effect: JointEffect = field(compare=False, default=None)
+
+    def __post_init__(self):
+        object.__setattr__(self, "effect", JointEffect(self.members))
+
+    @property
+    def name(self) -> str:
+        return "+".join(m.name for m in self.members)
+
+    @property
+    def label(self) -> str:
+        return " + ".join(m.label for m in self.members)
+
+    @property
+    def key(self) -> str:
+        return "+".join(m.key for m in self.members)
+
+    @property
+    def options(self) -> dict:
+        return {}
+
+    def split(self, values: dict) -> list[dict]:
+        """Joint values -> one table of parameter values per member."""
+        return [{p.name: values[f"{i}:{p.name}"] for p in m.effect.parameters} for i, m in enumerate(self.members)]
+
+    def join(self, tables: Sequence[dict]) -> dict:
+        return {f"{i}:{n}": v for i, t in enumerate(tables) for n, v in t.items()}
+
+    def declarations(self, values: dict) -> list[dict]:
+        return [d for m, t in zip(self.members, self.split(values)) for d in m.declarations(t)]
+
+
+@dataclass
+class Step:
+    """One step of the search: the set after it, its held-out judgement and what changed."""
+
+    action: str
+    effects: list[str]
+    parameters: list[dict]
+    score: float
+    removed: float
+    heldout: dict
+    full: dict
+
+    def to_json(self) -> dict:
+        return {"action": self.action, "effects": list(self.effects), "parameters": self.parameters,
+                "heldout_score": self.score, "removed": self.removed, "heldout_noise": dict(self.heldout),
+                "error_noise": {c: v[1] for c, v in self.full.items()}}
+
+
+@dataclass
+class Selection:
+    """The chosen set, its joint fit on the whole record, the steps and the identifiability notes."""
+
+    fits: list[CandidateFit]
+    steps: list[Step]
+    notes: list[str]
+    correlation: dict[str, dict[str, float]]
+    score: float
+    removed: float
+    heldout: dict
+    full: dict
+
+
+def _excess_left(job: Job, heldout: dict) -> float:
+    n_b = job.measurement.time.size - job.split
+    return float(np.sum(excess(np.array([heldout[c] for c in job.outputs]), n_b)))
+
+
+def _fit_set(job: Job, problem: Problem, model0, members: Sequence[Candidate], tables: Sequence[dict],
+             stops, info: dict | None = None, nfev: int = JOINT_NFEV):
+    comb = Combination(tuple(members))
+    values, unc, at_bound, _ = fit_parameters(problem, comb, model0, stops, start=comb.join(tables), scan=False,
+                                              info=info, max_nfev=nfev)
+    return comb, values, unc, at_bound
+
+
+def _screen(job, problem, model0, members, tables) -> tuple[float, list[dict]]:
+    """A short joint fit on the fit segment: its cost sum(r²)/2 and the values reached (inf when it fails)."""
+    try:
+        comb, values, _, _ = _fit_set(job, problem, model0, members, tables, [job.stops[-1]], nfev=SCREEN_NFEV)
+        r = problem.residual(comb, values, job.stops[-1])
+    except (FitFailure, PluginError, FlexsimError, np.linalg.LinAlgError):
+        return math.inf, list(tables)
+    return 0.5 * float(np.sum(r**2)), comb.split(values)
+
+
+def _trial(job, problem, model0, members, tables, say) -> dict | None:
+    """Fit ``members`` jointly on the fit segment and judge them on the held-out one; None when it fails."""
+    info: dict = {}
+    try:
+        comb, values, unc, _ = _fit_set(job, problem, model0, members, tables, [job.stops[-1]], info)
+        judged = judge(job, problem, comb, values)
+    except (FitFailure, PluginError, FlexsimError, np.linalg.LinAlgError) as exc:
+        say(f"  {' + '.join(m.label for m in members)}: could not be fitted ({exc})")
+        return None
+    return {"members": list(members), "tables": comb.split(values), "info": info, **judged}
+
+
+def _max_correlation(info: dict, new: int) -> tuple[float, int]:
+    """Largest |ρ| between a parameter of member ``new`` and one of another member, and that member."""
+    names, corr = info.get("names", []), info.get("correlation")
+    best, other = 0.0, -1
+    if corr is None:
+        return best, other
+    owner = [int(n.split(":", 1)[0]) for n in names]
+    for a, oa in enumerate(owner):
+        for b, ob in enumerate(owner):
+            if oa == new and ob != new and abs(corr[a, b]) > best:
+                best, other = float(abs(corr[a, b])), ob
+    return best, other
+
+
+def separating_band(info: dict, a: int, b: int, fs: float, n_outputs: int) -> tuple[float, float] | None:
+    """The octave band [Hz] where the sensitivities of members ``a`` and ``b`` differ most in shape.
+
+    Each member's sensitivity is the Jacobian column of its first parameter (the change of the weighted
+    residual per unit log-parameter), summed in power over the output channels; both spectra are
+    normalized to unit total power, and the band with the largest |log ratio| among bands holding at least
+    1 % of either's power is the one an input should excite to tell them apart.
+    """
+    J, names = info.get("jacobian"), info.get("names", [])
+    if J is None:
+        return None
+    cols = {}
+    for k, n in enumerate(names):
+        cols.setdefault(int(n.split(":", 1)[0]), k)
+    if a not in cols or b not in cols:
+        return None
+    spectra = []
+    for m in (a, b):
+        x = J[:, cols[m]].reshape(-1, n_outputs)
+        spectra.append(np.sum(np.abs(np.fft.rfft(x - x.mean(axis=0), axis=0)) ** 2, axis=1))
+    f = np.fft.rfftfreq(J.shape[0] // n_outputs, 1.0 / fs)
+    edges = [f[1]]
+    while edges[-1] * 2 < f[-1]:
+        edges.append(edges[-1] * 2)
+    best, band = 0.0, None
+    pa, pb = (s / (np.sum(s) or 1.0) for s in spectra)
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sel = (f >= lo) & (f < hi)
+        qa, qb = float(np.sum(pa[sel])), float(np.sum(pb[sel]))
+        if max(qa, qb) < 0.01:
+            continue
+        ratio = abs(math.log((qa + 1e-12) / (qb + 1e-12)))
+        if ratio > best:
+            best, band = ratio, (float(lo), float(hi))
+    return band
+
+
+def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say: Progress) -> Selection:
+    """Forward selection with backward checks (module docstring), starting from the best single fit ``fits[0]``."""
+    singles = [f for f in fits if not f.failure]
+    first = singles[0]
+    fs = 1.0 / float(np.median(np.diff(job.measurement.time)))
+    current = {"members": [first.candidate], "tables": [dict(first.parameters)], "score": first.score,
+               "removed": first.removed, "heldout": dict(first.heldout), "full": dict(first.full), "info": {}}
+    steps = [Step(f"add {first.candidate.label}", [first.candidate.label], [dict(first.parameters)], first.score,
+                  first.removed, dict(first.heldout), dict(first.full))]
+    notes: list[str] = []
+    refused: set[str] = set()
+    while len(current["members"]) < MAX_EFFECTS and _excess_left(job, current["heldout"]) > 0:
+        kinds = {m.name for m in current["members"]}
+        keys = {m.key for m in current["members"]}
+        trying = [f for f in singles if f.candidate.name not in kinds and f.candidate.key not in keys
+                  and f.candidate.key not in refused]
+        if not trying:
+            break
+        say(f"step {len(current['members']) + 1}: screening {len(trying)} candidates with "
+            f"{' + '.join(m.label for m in current['members'])} (held-out {current['score']:.3g} x noise)")
+        screened = []
+        for f in trying:
+            cost, tables = _screen(job, problem, model0, current["members"] + [f.candidate],
+                                   current["tables"] + [dict(f.parameters)])
+            screened.append((cost, f.candidate.label, f, tables))
+        screened.sort(key=lambda x: x[:2])
+        trials = []
+        for cost, _, f, tables in screened[:TRY]:
+            if not math.isfinite(cost):
+                continue
+            t = _trial(job, problem, model0, current["members"] + [f.candidate], tables, say)
+            if t is not None:
+                say(f"  + {f.candidate.label}: held-out {t['score']:.3g} x noise")
+                trials.append(t)
+        trials.sort(key=lambda t: t["score"])
+        chosen = None
+        for t in trials:
+            if t["score"] >= current["score"]:
+                break
+            new = len(t["members"]) - 1
+            rho, other = _max_correlation(t["info"], new)
+            if rho >= CORRELATED:
+                band = separating_band(t["info"], new, other, fs, len(job.outputs))
+                a, b = t["members"][new].label, t["members"][other].label
+                note = (f"{a} and {b} are not separated by these data (correlation {rho:.3f} of their joint fit); "
+                        f"{a} is not chosen")
+                if band is not None:
+                    note += f"; an input exciting {band[0]:.3g}-{band[1]:.3g} Hz would separate them"
+                notes.append(note)
+                say("  " + note)
+                refused.add(t["members"][new].key)
+                continue
+            chosen = t
+            break
+        if chosen is None:
+            break
+        current = chosen
+        steps.append(Step(f"add {current['members'][-1].label}", [m.label for m in current["members"]],
+                          [dict(x) for x in current["tables"]], current["score"], current["removed"],
+                          dict(current["heldout"]), dict(current["full"])))
+        # backward check: drop an earlier member that no longer earns its parameters
+        for i in range(len(current["members"]) - 2, -1, -1):
+            if len(current["members"]) < 2:
+                break
+            rest = [m for k, m in enumerate(current["members"]) if k != i]
+            tables = [x for k, x in enumerate(current["tables"]) if k != i]
+            t = _trial(job, problem, model0, rest, tables, say)
+            if t is not None and t["score"] <= current["score"]:
+                dropped = current["members"][i].label
+                say(f"  dropping {dropped}: held-out {t['score']:.3g} without it vs {current['score']:.3g}")
+                current = t
+                steps.append(Step(f"drop {dropped}", [m.label for m in current["members"]],
+                                  [dict(x) for x in current["tables"]], current["score"], current["removed"],
+                                  dict(current["heldout"]), dict(current["full"])))
+    if len(current["members"]) == 1:
+        return Selection([first], steps, notes, {}, first.score, first.removed, dict(first.heldout), dict(first.full))
+    # the set on the whole record: parameters, uncertainties, correlations
+    say(f"refitting {' + '.join(m.label for m in current['members'])} jointly on the whole record")
+    info: dict = {}
+    members = current["members"]
+    try:
+        comb, values, unc, at_bound = _fit_set(job, problem, model0, members, current["tables"], [None], info)
+        tables, uncs = comb.split(values), comb.split(unc)
+        whole = judge(job, problem, comb, values)["full"]
+    except (FitFailure, PluginError, FlexsimError) as exc:
+        say(f"  refit failed ({exc}); keeping the fit-segment values")
+        comb = Combination(tuple(members))
+        tables, uncs, at_bound, whole = current["tables"], [{} for _ in members], [], current["full"]
+    out = []
+    for i, (m, t, u) in enumerate(zip(members, tables, uncs)):
+        fit = next((f for f in singles if f.candidate.key == m.key), None)
+        member = CandidateFit(m, parameters=dict(t), uncertainty=dict(u), heldout=dict(current["heldout"]),
+                              full=dict(whole), score=current["score"], removed=current["removed"], refit=True,
+                              at_bound=[n.split(":", 1)[1] for n in at_bound if n.startswith(f"{i}:")],
+                              evaluations=fit.evaluations if fit else 0)
+        out.append(member)
+    correlation = {}
+    names = info.get("names", [])
+    if names:
+        labels = [f"{members[int(n.split(':', 1)[0])].label}.{n.split(':', 1)[1]}" for n in names]
+        correlation = {a: {b: float(info["correlation"][i, j]) for j, b in enumerate(labels)}
+                       for i, a in enumerate(labels)}
+    return Selection(out, steps, notes, correlation, current["score"], current["removed"], dict(current["heldout"]),
+                     whole)
