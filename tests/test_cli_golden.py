@@ -30,6 +30,10 @@ RTOL, ATOL = 1e-5, 1e-12
 #: keys whose values depend on the machine, the clock or the working directory
 VOLATILE = {"measurement", "model_path", "wall_time", "elapsed", "path", "seconds", "created"}
 
+#: keys added to a JSON after its golden file was stored (2026-12-17: diagnose's chosen set of effects and
+#: the correlations of its joint fit); accepted when the golden file lacks them, compared when it has them
+ADDED = {"effects", "correlation"}
+
 #: name -> (arguments of ``flexsim``, needs shared/, slow)
 JSON_CASES = {
     "modes_liu2016": (["modes", "models/liu2016.toml", "--json"], False, False),
@@ -77,7 +81,8 @@ def assert_same(new, old, where: str = "") -> None:
     if isinstance(old, dict):
         assert isinstance(new, dict), f"{where}: not a table"
         keys = set(old) - VOLATILE
-        assert keys == set(new) - VOLATILE, f"{where}: keys {sorted(keys ^ (set(new) - VOLATILE))} differ"
+        added = set(new) - VOLATILE - (ADDED - set(old))
+        assert keys == added, f"{where}: keys {sorted(keys ^ added)} differ"
         for k in sorted(keys):
             assert_same(new[k], old[k], f"{where}.{k}")
     elif isinstance(old, list):

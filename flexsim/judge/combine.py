@@ -14,9 +14,13 @@ search adds effects one at a time (``flexsim.judge.diagnose``, step 7):
    beyond the first, ``flexsim.judge.fit.PARAMETER_PENALTY``). The trial with
    the lowest score joins the set when it lowers the set's score.
 2. **Identifiability.** A trial whose parameters correlate with a member's at
-   |ρ| >= :data:`CORRELATED` in the joint fit is not chosen: the data do not
-   separate the two. The report names the pair and the frequency band where
-   their sensitivities differ most (the input should excite it).
+   |ρ| >= :data:`CORRELATED` in the joint fit, and that leaves more than
+   :data:`SEPARATED` (half) of the set's held-out excess error, is not chosen:
+   the data do not separate the two (a correlated pair that removes most of
+   what is left is separated by the held-out data, and is noted). The report
+   names the pair and the octave band where their sensitivities differ most
+   in shape (:func:`separating_band`: the input should excite it). A trial
+   whose held-out score is no better than the set's is never chosen.
 3. **Backward check.** After a step, each earlier member is dropped in turn
    and the rest refitted; a member whose removal gives a score no worse is
    dropped (it no longer earns its parameters' penalty).
@@ -47,7 +51,9 @@ TRY = 3
 #: least-squares evaluations of a screening fit
 SCREEN_NFEV = 4
 #: |correlation| of two members' parameters above which the data do not separate them
-CORRELATED = 0.95
+CORRELATED = 0.99
+#: a correlated trial is separated by the data when it leaves at most this share of the set's held-out excess error
+SEPARATED = 0.5
 #: least-squares evaluations of a joint fit (warm-started)
 JOINT_NFEV = 10
 
@@ -168,8 +174,8 @@ def _fit_set(job: Job, problem: Problem, model0, members: Sequence[Candidate], t
 def _screen(job, problem, model0, members, tables) -> tuple[float, list[dict]]:
     """A short joint fit on the fit segment: its cost sum(r²)/2 and the values reached (inf when it fails)."""
     try:
-        comb, values, _, _ = _fit_set(job, problem, model0, members, tables, [job.stops[-1]], nfev=SCREEN_NFEV)
-        r = problem.residual(comb, values, job.stops[-1])
+        comb, values, _, _ = _fit_set(job, problem, model0, members, tables, job.stops[:2], nfev=SCREEN_NFEV)
+        r = problem.residual(comb, values, job.stops[:2][-1])
     except (FitFailure, PluginError, FlexsimError, np.linalg.LinAlgError):
         return math.inf, list(tables)
     return 0.5 * float(np.sum(r**2)), comb.split(values)
@@ -179,7 +185,7 @@ def _trial(job, problem, model0, members, tables, say) -> dict | None:
     """Fit ``members`` jointly on the fit segment and judge them on the held-out one; None when it fails."""
     info: dict = {}
     try:
-        comb, values, unc, _ = _fit_set(job, problem, model0, members, tables, [job.stops[-1]], info)
+        comb, values, unc, _ = _fit_set(job, problem, model0, members, tables, job.stops, info)
         judged = judge(job, problem, comb, values)
     except (FitFailure, PluginError, FlexsimError, np.linalg.LinAlgError) as exc:
         say(f"  {' + '.join(m.label for m in members)}: could not be fitted ({exc})")
@@ -279,17 +285,21 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
                 break
             new = len(t["members"]) - 1
             rho, other = _max_correlation(t["info"], new)
-            if rho >= CORRELATED:
+            a, b = t["members"][new].label, t["members"][other].label if other >= 0 else ""
+            separated = _excess_left(job, t["heldout"]) <= SEPARATED * _excess_left(job, current["heldout"])
+            if rho >= CORRELATED and not separated:
                 band = separating_band(t["info"], new, other, fs, len(job.outputs))
-                a, b = t["members"][new].label, t["members"][other].label
-                note = (f"{a} and {b} are not separated by these data (correlation {rho:.3f} of their joint fit); "
-                        f"{a} is not chosen")
+                note = (f"{a} and {b} are not separated by these data (correlation {rho:.3f} of their joint fit, "
+                        f"held-out error {t['score']:.3g} with both vs {current['score']:.3g}); {a} is not chosen")
                 if band is not None:
                     note += f"; an input exciting {band[0]:.3g}-{band[1]:.3g} Hz would separate them"
                 notes.append(note)
                 say("  " + note)
                 refused.add(t["members"][new].key)
                 continue
+            if rho >= CORRELATED:
+                notes.append(f"{a} and {b} are correlated in the joint fit ({rho:.3f}), but the held-out error "
+                             f"separates them ({current['score']:.3g} -> {t['score']:.3g} x noise with both)")
             chosen = t
             break
         if chosen is None:

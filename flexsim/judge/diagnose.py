@@ -393,7 +393,7 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
             for f in selection.fits:
                 f.evidence = evidence(f, nominal, heldout_nominal, t_split, final)
         description = describe(verdict, best, nominal, heldout_nominal, fits, selection,
-                               leftover(final, selection) if selection is not None and final is not None else "")
+                               leftover(final, selection, nominal) if selection is not None and final is not None else "")
     seconds = _time.perf_counter() - wall0
     say(f"verdict: {verdict} ({seconds:.1f} s)")
     return Diagnosis(verdict=verdict, winner=winner, ranking=fits, nominal=nominal, final=final, split_time=t_split,

@@ -86,21 +86,35 @@ def residual_description(comparison: Comparison) -> str:
     return "; ".join(parts)
 
 
-def leftover(final: Comparison, selection) -> str:
+def leftover(final: Comparison, selection, nominal: Comparison | None = None) -> str:
     """What the chosen set leaves above :data:`LEFT` noise_std: channels, windows, bands, and whether it looks
-    like a sensor-only effect (that channel alone is off while the others match) or a missing dynamic."""
+    like a sensor-only effect (one channel alone is off while the others match, with the set or already in
+    the nominal model) or a missing dynamic (several channels off together)."""
     far = [c for c in final.channels.values() if c.error_noise > LEFT]
     if not far:
         return ""
     label = " + ".join(f.candidate.label for f in selection.fits)
-    near = [c for c in final.channels.values() if c.error_noise <= LEFT]
-    if len(far) == 1 and near:
-        kind = (f"only {far[0].name} is off while {', '.join(c.name for c in near)} match: it looks like a "
-                f"sensor-only effect on {far[0].name} (a filter, offset or nonlinearity of that sensor)")
+    text = f"with {label} applied, left: {residual_description(final)}"
+    alone = None
+    if len(far) == 1 and len(final.channels) > 1:
+        alone = far[0].name
+    elif nominal is not None:
+        nominal_far = [c.name for c in nominal.channels.values() if c.error_noise > LEFT]
+        if len(nominal_far) == 1 and len(nominal.channels) > 1:
+            alone = nominal_far[0]
+            worse = [f"{c.name} {nominal.channels[c.name].error_noise:.3g} -> {c.error_noise:.3g}"
+                     for c in far if c.name != alone]
+            if worse:
+                text += f"; the set makes channels that matched worse ({', '.join(worse)} x noise)"
+    if alone is not None:
+        others = [c for c in final.channels if c != alone]
+        text += (f"; only {alone} is off while {', '.join(others)} match"
+                 f"{'' if len(far) == 1 else ' in the nominal model'}: it looks like a sensor-only effect on "
+                 f"{alone} (a filter, offset or nonlinearity of that sensor)")
     else:
-        kind = ("several channels are off together: it looks like a missing dynamic (a lag or a resonance the "
-                "candidates lack)")
-    return f"with {label} applied, left: {residual_description(final)}; {kind}"
+        text += ("; several channels are off together: it looks like a missing dynamic (a lag or a resonance the "
+                 "candidates lack)")
+    return text
 
 
 def describe(verdict: str, best: CandidateFit | None, nominal: Comparison, heldout0: dict, fits,

@@ -403,6 +403,19 @@ def diagnose_markdown(diagnosis, entries=None, archive=None, applied_path: str |
     lines += ["", f"Nominal held-out error: {nominal_score:.3g} x noise "
               f"({', '.join(f'{c} {v:.3g}' for c, v in diagnosis.heldout_nominal.items())}). Errors before/after: RMS "
               "residual / RMS signal, mean over output channels, whole record.", "", "![ranking](ranking.png)", ""]
+    sel = diagnosis.selection
+    if sel is not None and len(sel.steps) > 1:
+        lines += ["## The search for several effects", "",
+                  "Forward selection on the held-out error, joint refits, backward checks (docs/diagnose.md).", "",
+                  "| step | set | held-out error [x noise] | excess removed |", "|---|---|---|---|"]
+        for st in sel.steps:
+            lines.append(f"| {st.action} | {' + '.join(st.effects)} | {st.score:.3g} | {100 * st.removed:.0f} % |")
+        lines.append("")
+        if len(sel.fits) > 1:
+            lines += ["Joint fit of the set on the whole record: "
+                      + "; ".join(f"`{f.candidate.label}` {_params_text(f)}" for f in sel.fits) + ".", ""]
+    if sel is not None and sel.notes:
+        lines += ["Identifiability: " + "; ".join(sel.notes) + ".", ""]
     lines += ["## Evidence", ""]
     for fit in diagnosis.ranking[:5]:
         lines.append(f"- **{fit.candidate.label}**: {fit.evidence}.")

@@ -1,0 +1,114 @@
+"""Diagnose with several hidden effects at once, and with one the catalog lacks.
+
+Runs are synthesized as in tests/test_diagnose.py (1 s at 2 kHz, 6 elements in the synthesis and the fit,
+seeded noise at the example's levels) with two or three hidden effects of distinct kinds drawn at random
+(seeded) from the catalog, each inside a range where it is visible above the noise. The loop diagnose ->
+apply -> diagnose again must end with exactly the hidden set, each parameter within 10 %, every channel of
+the applied model within 1.5 x noise, and the second diagnosis "none". A first-order low-pass filter on one
+sensor (no candidate describes it) must give "unexplained" naming that channel as sensor-only.
+
+The fits try the linear candidates (the nonlinear Coulomb friction replays take ~20 s of each diagnosis on
+this record); the full catalog is in the slow test.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from flexsim.files import modelfile
+from flexsim.files.measurement import Channel, Measurement
+from flexsim.judge.diagnose import LEFT, diagnose
+from test_diagnose import ELEMENTS, MODEL, measured_run
+
+#: the linear candidates tried by the fast tests
+LINEAR = ["kelvin_voigt_damping", "hub_viscous_friction", "contact_compliance", "tip_rotary_inertia", "actuator_lag",
+          "sensor_gain", "parameter:hub.inertia", "parameter:link.EI", "parameter:link.mass_per_length"]
+
+rng = np.random.default_rng(20261217)
+
+
+def _log_uniform(lo, hi):
+    return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+
+def _factor():
+    return float(1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(0.08, 0.2))
+
+
+#: kind -> (draw of a declaration, the parameter checked); ranges as tests/test_diagnose.py
+DRAWS = {
+    "kelvin_voigt_damping": (lambda: {"c": _log_uniform(5e-4, 3e-3)}, "c"),
+    "hub_viscous_friction": (lambda: {"b": _log_uniform(5e-3, 3e-2)}, "b"),
+    "contact_compliance": (lambda: {"stiffness": _log_uniform(300.0, 3e3)}, "stiffness"),
+    "actuator_lag": (lambda: {"time_constant": _log_uniform(5e-4, 3e-3)}, "time_constant"),
+    "sensor_gain": (lambda: {"gain": _factor(), "channel": str(rng.choice(["contact_force", "root_moment"]))}, "gain"),
+    "parameter:link.EI": (lambda: {"value": 2.9046 * _factor()}, "value"),
+}
+
+
+def _hidden(count: int) -> list[dict]:
+    kinds = rng.choice(sorted(DRAWS), size=count, replace=False)
+    return [{"name": str(k), **DRAWS[str(k)][0]()} for k in kinds]
+
+
+SETS = {"two": _hidden(2), "three": _hidden(3)}
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return modelfile.parse(tomllib.loads(MODEL.format(elements=ELEMENTS)), None)
+
+
+def _declared(fit) -> dict:
+    return fit.declaration()
+
+
+@pytest.mark.parametrize("case", list(SETS), ids=list(SETS))
+def test_hidden_set_found(spec, case):
+    hidden = SETS[case]
+    m = measured_run(hidden)
+    d = diagnose(spec, m, names=LINEAR, refine=False, modes=False)
+    found = {f.candidate.name: f for f in d.effects}
+    assert set(found) == {h["name"] for h in hidden}, f"hidden {hidden}: found {list(found)}; {d.description}"
+    assert d.verdict == d.effects[0].candidate.name
+    for h in hidden:
+        key = DRAWS[h["name"]][1]
+        fit = found[h["name"]]
+        if h["name"] == "sensor_gain":
+            assert fit.candidate.options["channel"] == h["channel"]
+        assert fit.parameters[key] == pytest.approx(h[key], rel=0.10), f"{h['name']}: {fit.parameters}"
+    for channel, ch in d.final.channels.items():
+        assert ch.error_noise <= 1.5, f"{channel}: {ch.error_noise:.3g} x noise with {list(found)} applied"
+    # the error falls step by step and the JSON lists the set in the order chosen
+    scores = [st.score for st in d.selection.steps]
+    assert all(b < a for a, b in zip(scores, scores[1:]))
+    data = d.to_json()
+    assert [e["effect"] for e in data["effects"]] == [f.candidate.name for f in d.effects]
+    # diagnosing the applied model: nothing is missing
+    applied = replace(spec, effects=tuple(spec.effects) + tuple(_declared(f) for f in d.effects))
+    again = diagnose(applied, m, names=LINEAR, refine=False, modes=False)
+    assert again.verdict == "none", again.description
+
+
+def test_sensor_low_pass_is_unexplained(spec):
+    """A first-order low-pass (time constant 3 ms, 53 Hz) on the contact-force sensor: no candidate describes it."""
+    m = measured_run([])
+    channels = dict(m.channels)
+    c = channels["contact_force"]
+    dt = float(m.time[1] - m.time[0])
+    a = math.exp(-dt / 3e-3)
+    filtered = np.empty_like(c.values)
+    filtered[0] = c.values[0]
+    for k in range(1, c.values.size):  # exact discretization of y' = (u - y)/tau for a held sample
+        filtered[k] = a * filtered[k - 1] + (1 - a) * c.values[k]
+    channels["contact_force"] = Channel("contact_force", filtered, c.unit, "output", c.noise_std)
+    m = Measurement(time=m.time, channels=channels, arm=m.arm, parameters=m.parameters)
+    d = diagnose(spec, m, names=LINEAR, refine=False, modes=False)
+    assert d.verdict == "unexplained" and d.winner is None and d.effects == []
+    assert "contact_force" in d.description and "sensor-only effect on contact_force" in d.description, d.description
+    assert d.final is not None and d.final.channels["contact_force"].error_noise > LEFT
