@@ -173,7 +173,9 @@ def test_json_apply_compare_history(tmp_path, monkeypatch, capsys):
     captured = capsys.readouterr()
     assert code == 0
     data = json.loads(captured.out)
-    assert set(data) == {"verdict", "ranking"} and data["verdict"] == "hub_viscous_friction"
+    assert set(data) == {"verdict", "ranking", "effects", "correlation"} and data["verdict"] == "hub_viscous_friction"
+    assert [e["effect"] for e in data["effects"]] == ["hub_viscous_friction"]  # a single effect is a set of one
+    assert data["effects"][0]["parameters"] == data["ranking"][0]["parameters"]
     for entry in data["ranking"]:
         assert set(entry) == {"effect", "parameters", "uncertainty", "error_before", "error_after", "evidence"}
         assert set(entry["parameters"]) == set(entry["uncertainty"])
