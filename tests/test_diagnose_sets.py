@@ -112,3 +112,28 @@ def test_sensor_low_pass_is_unexplained(spec):
     assert d.verdict == "unexplained" and d.winner is None and d.effects == []
     assert "contact_force" in d.description and "sensor-only effect on contact_force" in d.description, d.description
     assert d.final is not None and d.final.channels["contact_force"].error_noise > LEFT
+
+
+def test_apply_writes_the_whole_set(tmp_path):
+    """--apply's text for a set: every member as an [[effects]] table, in order; the file loads and builds."""
+    from flexsim.judge.apply import applied_model_text
+    from flexsim.judge.candidates import Candidate, CandidateFit
+    from flexsim.model.effects import get_effect
+
+    model = tmp_path / "nominal.toml"
+    model.write_text(MODEL.format(elements=ELEMENTS))
+    spec = modelfile.load(model)
+    fits = []
+    for name, options, values in [("kelvin_voigt_damping", {}, {"c": 1.5e-3}),
+                                  ("sensor_gain", {"channel": "contact_force"}, {"gain": 0.9})]:
+        effect = get_effect(name)()
+        options = effect.option_values(options)
+        fits.append(CandidateFit(Candidate(effect, options, effect.key(options), effect.label(options)),
+                                 parameters=values, uncertainty={k: 0.01 * v for k, v in values.items()}))
+    target = tmp_path / "nominal+kelvin_voigt_damping+sensor_gain.toml"
+    target.write_text(applied_model_text(spec, fits, "run.h5", name=target.stem, target=target))
+    applied = modelfile.load(target)
+    assert [e["name"] for e in applied.effects] == ["kelvin_voigt_damping", "sensor_gain"]
+    assert applied.effects[0]["c"] == 1.5e-3 and applied.effects[1]["gain"] == 0.9
+    assert applied.effects[1]["channel"] == "contact_force" and applied.name == target.stem
+    modelfile.build(applied)
