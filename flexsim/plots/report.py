@@ -421,7 +421,7 @@ def diagnose_markdown(diagnosis, entries=None, archive=None, applied_path: str |
         lines.append(f"- **{fit.candidate.label}**: {fit.evidence}.")
     lines.append("")
     if diagnosis.final is not None and diagnosis.winner is not None:
-        label = diagnosis.winner.candidate.label
+        label = " + ".join(f.candidate.label for f in diagnosis.effects) or diagnosis.winner.candidate.label
         lines += [f"## With `{label}` applied", "", f"{diagnosis.final.verdict()}.", "",
                   channel_table(diagnosis.final), ""]
         for name in diagnosis.final.channels:
