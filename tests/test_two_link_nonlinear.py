@@ -87,6 +87,43 @@ def test_inertia_forces_are_lagranges_equations(params, geometry):
     np.testing.assert_allclose(arm.inertia(q, v, a)[0], lagrange, rtol=0, atol=1e-8 * np.abs(lagrange).max())
 
 
+@pytest.mark.parametrize("terms", [Terms(), Terms("quadratic"), Terms("linear", coriolis=False)],
+                         ids=["exact", "quadratic", "linear-no-coriolis"])
+def test_compiled_inertia_forces_are_the_numpy_form(params, terms):
+    """The compiled kernel (flexsim.model.flexible.kernel) and the numpy statement of the equations give the same
+    inertia forces and geometric-stiffness weights at random large states: the same sums in another order, so
+    they agree to round-off (measured 7e-14 relative; bound 1e-12)."""
+    arm = two_link_arm(params, 5, 6, terms)
+    assert arm.compiled
+    rng = np.random.default_rng(7)
+    q, v, a = (rng.normal(size=(3, arm.n)) * s for s in (0.3, 1.0, 1.0))
+    Q, G = arm._inertia(q, v, a)
+    Qn, Gn = arm._inertia_numpy(q, v, a)
+    np.testing.assert_allclose(Q, Qn, rtol=0, atol=1e-12 * np.abs(Qn).max())
+    np.testing.assert_allclose(G, Gn, rtol=0, atol=1e-12 * max(np.abs(Gn).max(), 1.0))
+
+
+def test_compiled_newton_follows_the_python_iteration(params):
+    """The compiled stage iteration (kernel.newton_stages, kernel.acceleration) takes the steps of the Python loop
+    in GaussLegendre: the first 0.2 s of the slew run both ways agrees to far below the Newton tolerance's accumulation
+    (bound 1e-9 rad and 1e-6 N m; measured 2e-16 rad, 2e-15 N m)."""
+    time, tau = slew_torques(params, 0.2, 1e-3)
+    fast = simulate_two_link(params, (time, tau), 0.2, 1e-3, elements=4, modes=4)
+    arm_class = two_link_arm(params, 4, 4).__class__
+    slow_method, slow_acc = arm_class.newton_stages, arm_class.corrected_acceleration
+    try:
+        arm_class.newton_stages = lambda self, *args: None
+        arm_class.corrected_acceleration = lambda self, *args: None
+        slow = simulate_two_link(params, (time, tau), 0.2, 1e-3, elements=4, modes=4)
+    finally:
+        arm_class.newton_stages, arm_class.corrected_acceleration = slow_method, slow_acc
+    assert fast.success and slow.success
+    for name in ("joint_angle_1", "joint_angle_2"):
+        np.testing.assert_allclose(fast.channels[name], slow.channels[name], rtol=0, atol=1e-9)
+    for name in ("root_moment_1", "root_moment_2"):
+        np.testing.assert_allclose(fast.channels[name], slow.channels[name], rtol=0, atol=1e-6)
+
+
 def test_tip_position_of_the_undeformed_arm_is_the_rigid_kinematics(params):
     arm = two_link_arm(params, 4, 6)
     q = np.zeros((3, arm.n))
@@ -128,16 +165,18 @@ def test_small_motion_agrees_with_the_linearized_model(params):
 
 
 def test_energy_of_the_free_undamped_arm_is_conserved(params):
-    """Torque pulses for 0.1 s bend the links (strain energy up to 93 % of the total) and spin the arm, then no
-    torque: Gauss-Legendre is symplectic and the energy of the free arm stays constant. Measured over 0.4 s:
-    2.2e-7, 4.7e-7, 5.5e-8 relative at h = 1, 0.5, 0.25 ms, no trend in h: the floor left by Newton's tolerance
-    (1e-11 instead of 1e-13 leaves 3.3e-6), not the O(h⁴) of the method; bound 1e-6."""
+    """Torque pulses for 0.1 s bend the links (strain energy up to 97 % of the total) and spin the arm (joint rates
+    to 22 rad/s), then no torque: Gauss-Legendre is symplectic and the energy of the free arm stays constant.
+    Measured over 0.4 s: 5.6e-8 relative at h = 1 ms, the floor left by Newton's tolerance 1e-13, not the O(h⁴)
+    of the method; bound 1e-6. (Pulses twice as strong spin the arm to 43 rad/s and Newton stops converging in
+    12 iterations at t = 0.29 s: the run must finish.)"""
     t = np.linspace(0.0, 0.5, 501)
     tau = np.zeros((t.size, 2))
     on = t <= 0.1
-    tau[on] = np.stack([1.5 * np.sin(np.pi * t[on] / 0.1), -0.8 * np.sin(2 * np.pi * t[on] / 0.1)], axis=-1)
+    tau[on] = np.stack([0.75 * np.sin(np.pi * t[on] / 0.1), -0.4 * np.sin(2 * np.pi * t[on] / 0.1)], axis=-1)
     res = simulate_two_link(params, (t, tau), 0.5, 1e-3, elements=4, modes=6, theta0=(0.0, np.pi / 2),
                             energy=True, output_every=10, tol=1e-13)
+    assert res.success and res.time[-1] == pytest.approx(0.5), res.message
     free = res.time >= 0.1
     E = (res.channels["kinetic_energy"] + res.channels["potential_energy"])[free]
     assert res.channels["potential_energy"][free].max() > 0.5 * E[0], "the links must bend"

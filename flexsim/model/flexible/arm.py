@@ -60,6 +60,7 @@ import numpy as np
 import scipy.linalg as la
 
 from flexsim.model import kinematics
+from flexsim.model.flexible import kernel
 from flexsim.model.flexible.links import LinkModes, link_modes
 
 #: output channels with units (shared/formats/measurement.md)
@@ -137,8 +138,18 @@ class TwoLinkArm:
         else:
             self._structured = True
             self._E = links[0].x.size // links[0].partial_weights.shape[0]
-            self._wh = np.stack([L.whole_weights for L in links])[:, None, :]  # (2, 1, 3)
-            self._wp = np.stack([L.partial_weights for L in links])[:, None, :, :]  # (2, 1, points, 3)
+            self._wh = np.stack([L.whole_weights for L in links])[:, None, :]  # (2, 1, points)
+            self._wp = np.stack([L.partial_weights for L in links])[:, None, :, :]  # (2, 1, points, points)
+            # the compiled form of _inertia (flexsim.model.flexible.kernel)
+            self._kernel_args = (
+                np.ascontiguousarray(links[0].fine_dpsi), np.ascontiguousarray(links[1].fine_dpsi),
+                np.ascontiguousarray(links[0].Phi), np.ascontiguousarray(links[1].Phi),
+                np.ascontiguousarray(self._wh[:, 0]), np.ascontiguousarray(self._wp[:, 0]),
+                self._E, self._wp.shape[2], self.mass,
+                np.array([*props.rotor_inertia, *props.tip_inertia], dtype=float),
+                kernel.GEOMETRY_CODES[terms.geometry], bool(terms.coriolis))
+        #: evaluate the inertia forces by the compiled kernel (equal links) or by numpy
+        self.compiled = self._structured
         self.link_of_point = np.repeat([0, 1], [k1, k2])
         self.K = np.zeros((self.n, self.n))
         self.K[self.e1, self.e1] = links[0].K_ee
@@ -152,27 +163,27 @@ class TwoLinkArm:
         part of each point's own element."""
         if not self._structured:
             return g @ self.integration.T
-        m, E, (P, _) = g.shape[0], self._E, self._wp.shape[2:]
-        G = g.reshape(m, 2, E, 3 + 3 * P)
-        whole = (G[..., :3] * self._wh).sum(axis=-1)  # (m, 2, E)
-        partial = (G[..., 3:].reshape(m, 2, E, P, 3) * self._wp).sum(axis=-1)  # (m, 2, E, P)
+        m, E, P = g.shape[0], self._E, self._wh.shape[-1]
+        G = g.reshape(m, 2, E, P)
+        whole = (G * self._wh).sum(axis=-1)  # (m, 2, E)
+        partial = np.einsum("mlei,lgi->mleg", G, self._wp[:, 0])  # (m, 2, E, P)
         nodes = np.cumsum(whole, axis=-1)
         start = np.concatenate([np.zeros((m, 2, 1)), nodes[..., :-1]], axis=-1)
         points = (start[..., None] + partial).reshape(m, 2, E * P)
         return np.concatenate([points, nodes[..., -1:]], axis=-1).reshape(m, -1)
 
     def _integrate_adjoint(self, f):
-        """Σ_k f_k C_kj: forces at the points carried to the sub-points, shape (m, j) for f (m, k)."""
+        """Σ_k f_k C_kj: forces at the points carried to the integration points, shape (m, j) for f (m, k)."""
         if not self._structured:
             return f @ self.integration
-        m, E, (P, _) = f.shape[0], self._E, self._wp.shape[2:]
+        m, E, P = f.shape[0], self._E, self._wh.shape[-1]
         f = f.reshape(m, 2, E * P + 1)
         fp = f[..., :-1].reshape(m, 2, E, P)
         per_element = fp.sum(axis=-1)
         tail = np.cumsum(per_element[..., ::-1], axis=-1)[..., ::-1] - per_element + f[..., -1:]
         whole = tail[..., None] * self._wh
-        partial = (fp[..., None] * self._wp).reshape(m, 2, E, 3 * P)
-        return np.concatenate([whole, partial], axis=-1).reshape(m, -1)
+        partial = np.einsum("mleg,lgi->mlei", fp, self._wp[:, 0])
+        return (whole + partial).reshape(m, -1)
 
     def _tangent(self, phi):
         """(X, Y) of the tangent at angles φ and their first and second derivatives in φ."""
@@ -186,8 +197,15 @@ class TwoLinkArm:
         return one, phi, zero, one, zero, zero
 
     def _inertia(self, q, v, a):
-        """Generalized inertia forces, the point forces (b, k) in the link frames, and dX/dφ, dY/dφ."""
+        """Generalized inertia forces (b, n) and F·∂²r/∂φ² at the sub-points (b, j) (the geometric stiffness)."""
         q, v, a = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a))
+        if self.compiled:
+            return kernel.inertia_forces(np.ascontiguousarray(q), np.ascontiguousarray(v), np.ascontiguousarray(a),
+                                         *self._kernel_args)
+        return self._inertia_numpy(q, v, a)
+
+    def _inertia_numpy(self, q, v, a):
+        """:meth:`_inertia` in numpy: the readable statement of the equations (module docstring)."""
         b = q.shape[0]
         J_r1, J_r2 = self.props.rotor_inertia
         J_t1, J_t2 = self.props.tip_inertia
@@ -268,6 +286,21 @@ class TwoLinkArm:
         R = self._inertia(q, v, a)[0] + self.elastic(q, v)
         R[:, :2] -= np.atleast_2d(tau)
         return R
+
+    def newton_stages(self, q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations):
+        """The integrator's simplified Newton on the stage accelerations, compiled
+        (:func:`flexsim.model.flexible.kernel.newton_stages`); None without the compiled kernel."""
+        if not self.compiled:
+            return None
+        return kernel.newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations, self.K,
+                                    self.kelvin_voigt, self._kernel_args)
+
+    def corrected_acceleration(self, q, v, a, u, M_inv, tol, iterations):
+        """Accelerations by corrections with an approximate inverse mass matrix, compiled
+        (:func:`flexsim.model.flexible.kernel.acceleration`); None without the compiled kernel."""
+        if not self.compiled:
+            return None
+        return kernel.acceleration(q, v, a, u, M_inv, tol, iterations, self.K, self.kelvin_voigt, self._kernel_args)
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) [kg, kg m, kg m²], shape (n, n): the inertia forces at q' = 0 against unit accelerations."""

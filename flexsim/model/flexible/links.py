@@ -23,10 +23,11 @@ a material point at arc length x sits at
 
 in the root frame, and its curvature is φ' = ψ'' e (the strain energy
 ½ EI ∫ φ'² is the Hermite element's, K_ee). ``integration`` holds the
-weights C_j(x_k) of sub-quadrature points ξ_j (3-point Gauss rules on the
-whole elements before x_k and on the part of its own element up to it: exact
-for quintics, so Σ_j C_j(x) ψ'(ξ_j) = ψ(x) and the link linearized is the
-Hermite element exactly).
+weights C_j(x_k) on the same Gauss points ξ_j: the Gauss rule on the whole
+elements before x_k, and on the part of its own element up to x_k the
+integral of the Lagrange interpolant through the element's points (exact for
+polynomials of degree ``points`` − 1, so with 4 points Σ_j C_j(x) ψ'(ξ_j) = ψ(x)
+for the quadratic ψ' and the link linearized is the Hermite element exactly).
 
 References
 ----------
@@ -63,11 +64,11 @@ class LinkModes:
     psi, dpsi, ddpsi
         ψ, ψ' [1/m], ψ'' [1/m²] at the points, shape (k, n).
     fine_dpsi, integration
-        ψ' at the sub-quadrature points ξ_j, shape (j, n), and C, shape (k + 1, j), with
-        ∫_0^{x_k} g dx = Σ_j C_kj g(ξ_j) at the points and (last row) at the tip. Per element the
-        sub-points are 3 for the whole element, then 3 for the part up to each quadrature point.
+        ψ' at the integration points ξ_j (the quadrature points), shape (k, n), and C, shape
+        (k + 1, k), with ∫_0^{x_k} g dx = Σ_j C_kj g(ξ_j) at the points and (last row) at the tip.
     whole_weights, partial_weights
-        The weights of C per element: shape (3,) and (points, 3) [m].
+        The weights of C per element: shape (points,) (the Gauss rule) and (points, points)
+        (row g: ∫ from the element's start to its point g) [m].
     Psi, Phi
         ψ(ℓ), ψ'(ℓ) [1/m], shapes (n,).
     root_curvature
@@ -196,26 +197,21 @@ def link_modes(length: float, mass: float, EI: float, elements: int, modes: int 
     values, slopes, curvatures = values[:, 2:], slopes[:, 2:], curvatures[:, 2:]
     x = (mesh.nodes[:-1, None] + h * xi[None, :]).ravel()
     weight = np.tile(0.5 * h * wi, E)
-    # ∫_0^{x_k} g = Σ_j C_kj g(ξ_j): the whole elements before x_k and the part of its own element
-    # up to it, each by a 3-point Gauss rule (exact for quintics on an element)
-    xg, wg = np.polynomial.legendre.leggauss(3)
-    xg, wg = 0.5 * (xg + 1.0), 0.5 * wg
-    fine_xi = np.concatenate([xg] + [xg * xi[g] for g in range(points)])  # per element: whole, partials
-    fine_w = np.concatenate([wg] + [wg * xi[g] for g in range(points)])
-    per = fine_xi.size
-    _, dNf, _ = _hermite(fine_xi, h)
-    fine = np.zeros((E * per, nfe + 2))
-    C = np.zeros((k + 1, E * per))  # rows: the quadrature points, then the tip
+    # ∫_0^{x_k} g = Σ_j C_kj g(x_j) over the same Gauss points: the whole elements before x_k by the
+    # Gauss rule, the part of its own element up to it by the integral of the Lagrange interpolant
+    # through the element's points (exact for polynomials of degree points − 1 on an element)
+    V = np.vander(xi, points, increasing=True)  # ℓ_i(ξ) = Σ_m c_mi ξ^m: V c = I
+    coefficients = la.solve(V, np.eye(points))
+    powers = np.arange(points)
+    Lint = (xi[:, None] ** (powers + 1)[None, :] / (powers + 1)[None, :]) @ coefficients  # ∫_0^{ξ_g} ℓ_i
+    whole = 0.5 * h * wi
+    partial = h * Lint
+    C = np.zeros((k + 1, k))  # rows: the quadrature points, then the tip
     for e in range(E):
-        cols = slice(e * per, (e + 1) * per)
-        fine[cols, 2 * e:2 * e + 4] = dNf
-        whole = e * per + np.arange(3)
-        C[(e + 1) * points:, whole] = h * wg  # every point of a later element, and the tip
-        C[k, whole] = h * wg
-        for g in range(points):
-            C[e * points + g, e * per + 3 * (g + 1) + np.arange(3)] = h * wg * xi[g]
-    fine = fine[:, 2:]
-    del fine_w
+        cols = slice(e * points, (e + 1) * points)
+        C[(e + 1) * points:, cols] = whole  # every point of a later element, and the tip
+        C[e * points:(e + 1) * points, cols] = partial
+    fine = slopes
     ddN0 = _hermite(np.array([0.0]), h)[2]
     Psi = T[nfe - 2].copy()
     Phi = T[nfe - 1].copy()
@@ -225,6 +221,6 @@ def link_modes(length: float, mass: float, EI: float, elements: int, modes: int 
         length=float(length), mass=float(mass), EI=float(EI), basis=T,
         M_ee=T.T @ Mfull @ T, K_ee=T.T @ Kfull @ T, x=x, weight=weight,
         psi=values @ T, dpsi=slopes @ T, ddpsi=curvatures @ T, fine_dpsi=fine @ T, integration=C,
-        whole_weights=h * wg, partial_weights=h * xi[:, None] * wg[None, :], Psi=Psi, Phi=Phi,
+        whole_weights=whole, partial_weights=partial, Psi=Psi, Phi=Phi,
         root_curvature=root[2:] @ T,
     )
