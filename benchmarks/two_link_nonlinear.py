@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/two_link_nonlinear.py reference [--elements 64] [--dt 1.25e-5]
     python benchmarks/two_link_nonlinear.py study
+    python benchmarks/two_link_nonlinear.py timing
 
 ``reference`` runs flexsim's exudyn backend (ANCF cable elements, generalized-α
 ρ∞ = 0.9) on the 90° slew of Damaren (1998), 4 s, with and without the
@@ -15,6 +16,10 @@ the extrapolation 2·y(EA) − y(EA/2) (``shared/notes/exudyn.md``, sec. c).
 with it: RMS errors of the channels, convergence under mode count and step
 refinement with observed orders, the energy balance of the free undamped arm,
 and the time of one replay as a ratio to exudyn's, measured in the same run.
+``timing`` measures, in one process: the compile time of the numba kernels (in
+a child process with an empty cache), one 4 s replay with them, the same replay
+with the numpy form of the equations and the Python Newton loop, and exudyn's
+converged run (0.1 s timed, scaled to 4 s); wall and CPU time, with the load.
 """
 
 from __future__ import annotations
@@ -125,12 +130,79 @@ def main(argv=None) -> int:
     st.add_argument("--elements", type=int, nargs="+", default=[8, 16, 32])
     st.add_argument("--steps-t-end", type=float, default=0.5)
     st.add_argument("--terms-t-end", type=float, default=2.0)
+    tm = sub.add_parser("timing", help="time one replay: compiled, numpy form, exudyn")
+    tm.add_argument("--numpy-t-end", type=float, default=4.0)
     args = parser.parse_args(argv)
     if args.command == "reference":
         reference(args)
+    elif args.command == "timing":
+        timing(args)
     else:
         study(args)
     return 0
+
+
+def _timed(run) -> tuple[float, float, object]:
+    wall, cpu = time.perf_counter(), time.process_time()
+    out = run()
+    return time.perf_counter() - wall, time.process_time() - cpu, out
+
+
+def timing(args) -> None:
+    """Timings of one 4 s replay in this process (module docstring)."""
+    import subprocess
+    import tempfile
+
+    from flexsim.model.flexible.arm import TwoLinkArm
+
+    report = {"load_average_before": os.getloadavg()}
+    with tempfile.TemporaryDirectory() as cache:
+        code = ("import time; w = time.perf_counter(); import numpy as np; "
+                "from flexsim.simulate.two_link_nonlinear import simulate_two_link; "
+                "import sys; sys.path.insert(0, 'benchmarks'); import two_link_nonlinear as b; "
+                "simulate_two_link(b.params(), lambda t: np.zeros(2), 0.002, 1e-3); "
+                "print(time.perf_counter() - w)")
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        first = float(subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
+                                     check=True).stdout)
+        cached = float(subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
+                                      text=True, check=True).stdout)
+    report["compile"] = {"first_process_s": first, "cached_process_s": cached}
+    print(f"import and a 2-step run in a fresh process: {first:.1f} s with an empty numba cache (compiling), "
+          f"{cached:.1f} s from the cache")
+    replay("slew", t_end=0.01)  # load the kernels in this process
+    wall, cpu, res = _timed(lambda: replay("slew"))
+    err = errors_against_reference("slew", res) if reference_path("slew", 64, 1.25e-5, 1e8).exists() else {}
+    report["compiled"] = {"wall_s": wall, "cpu_s": cpu, "stats": res.metadata["stats"], "errors": err}
+    print(f"compiled: 4 s replay {wall:.2f} s wall, {cpu:.2f} s CPU; {res.metadata['stats']}")
+    if err:
+        print("  RMS against the exudyn reference: " + ", ".join(f"{k} {v:.2e}" for k, v in err.items()))
+    saved = TwoLinkArm.newton_stages, TwoLinkArm.corrected_acceleration, TwoLinkArm._inertia
+    try:
+        TwoLinkArm.newton_stages = lambda self, *a: None
+        TwoLinkArm.corrected_acceleration = lambda self, *a: None
+        TwoLinkArm._inertia = lambda self, q, v, a: TwoLinkArm._inertia_numpy(
+            self, *(np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a)))
+        nwall, ncpu, nres = _timed(lambda: replay("slew", t_end=args.numpy_t_end))
+    finally:
+        TwoLinkArm.newton_stages, TwoLinkArm.corrected_acceleration, TwoLinkArm._inertia = saved
+    scale = T_END / args.numpy_t_end
+    report["numpy"] = {"t_end": args.numpy_t_end, "wall_s": nwall, "cpu_s": ncpu,
+                       "difference_rad": float(max(np.abs(nres.channels[k] - res.channels[k][:nres.time.size]).max()
+                                                   for k in ("joint_angle_1", "joint_angle_2")))}
+    print(f"numpy form, Python Newton loop: {args.numpy_t_end:g} s replay {nwall:.2f} s wall, {ncpu:.2f} s CPU "
+          f"(x {scale:g} per 4 s); compiled is {nwall * scale / wall:.1f}x faster (wall), "
+          f"{ncpu * scale / cpu:.1f}x (CPU); max joint-angle difference {report['numpy']['difference_rad']:.1e} rad")
+    ex = run_exudyn("slew", 64, 1.25e-5, 1e8, t_end=0.1)
+    exudyn = ex["wall_time"] * T_END / 0.1
+    report["exudyn"] = {"wall_0.1s": ex["wall_time"], "wall_4s_estimated": exudyn, "ratio": exudyn / wall}
+    report["load_average_after"] = os.getloadavg()
+    print(f"exudyn, 64 ANCF elements per link, h = 1.25e-5 s: {ex['wall_time']:.1f} s wall for 0.1 s, "
+          f"{exudyn:.0f} s per 4 s (x 40): {exudyn / wall:.0f}x the compiled replay (one run; twice for the EA pair)")
+    print(f"load average before {report['load_average_before']}, after {report['load_average_after']}")
+    out = REFERENCE_DIR / "timing.json"
+    out.write_text(json.dumps(report, indent=1, default=str))
+    print(f"written {out}")
 
 
 def rms(x) -> float:
@@ -239,13 +311,14 @@ def study(args) -> None:
     t = np.linspace(0.0, 1.0, 1001)
     tau = np.zeros((t.size, 2))
     on = t <= 0.1
-    tau[on] = np.stack([1.5 * np.sin(np.pi * t[on] / 0.1), -0.8 * np.sin(2 * np.pi * t[on] / 0.1)], axis=-1)
+    # (pulses twice as strong spin the arm to 43 rad/s, and Newton stops converging at 0.29 s)
+    tau[on] = np.stack([0.75 * np.sin(np.pi * t[on] / 0.1), -0.4 * np.sin(2 * np.pi * t[on] / 0.1)], axis=-1)
     res = simulate_two_link(params(), (t, tau), 1.0, DT, ELEMENTS, MODES, theta0=(0.0, np.pi / 2), energy=True,
                             output_every=10, tol=1e-13)
     E = (res.channels["kinetic_energy"] + res.channels["potential_energy"])[res.time >= 0.1]
     report["energy_drift"] = float(np.abs(E / E[0] - 1).max())
-    print(f"\nfree undamped arm, 0.9 s after the pulses (Newton tol 1e-13): max |E/E0 - 1| = "
-          f"{report['energy_drift']:.2e}")
+    print(f"\nfree undamped arm, after the pulses to t = {res.time[-1]:.3f} s ({res.message}; Newton tol 1e-13): "
+          f"max |E/E0 - 1| = {report['energy_drift']:.2e}")
     # 6. timings in this process: one replay of 4 s against exudyn's converged run (0.1 s timed, x 40, x 2 runs)
     wall = time.perf_counter()
     replay(case)
