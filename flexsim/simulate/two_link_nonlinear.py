@@ -56,9 +56,14 @@ def _input_function(torques: Torques, t_end: float, dt: float):
         raise ValueError(f"the step dt = {dt:g} s must divide the sample intervals of the torques, so that each "
                          "step sees one straight line of the first-order hold")
 
+    slopes = np.vstack([np.diff(values, axis=0) / np.diff(time)[:, None], np.zeros((1, 2))])
+    last = time.size - 1
+
     def u(t):
+        # the straight line through the samples (np.interp on both columns in one pass); held after the last
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return np.stack([np.interp(t, time, values[:, 0]), np.interp(t, time, values[:, 1])], axis=-1)
+        i = np.clip(np.searchsorted(time, t, side="right") - 1, 0, last)
+        return values[i] + slopes[i] * (np.minimum(t, time[-1]) - time[i])[:, None]
 
     return u, float(np.min(np.diff(time)))
 

@@ -110,7 +110,10 @@ class GaussLegendre:
     def _factor(self, q) -> None:
         n, h = self.system.n, self.h
         M, Kt, Ct = self.jacobians(self.t, q, self.v, self.a)
-        J = np.kron(np.eye(2), M) + h * np.kron(A, Ct) + h * h * np.kron(A2, Kt)
+        J = np.empty((2 * n, 2 * n))  # I⊗M + h A⊗C + h² A²⊗K_t, block by block
+        for i in range(2):
+            for j in range(2):
+                J[i * n:(i + 1) * n, j * n:(j + 1) * n] = (i == j) * M + h * A[i, j] * Ct + h * h * A2[i, j] * Kt
         # explicit inverses: a simplified Newton only needs an approximate inverse, and one product
         # costs less than a call of the triangular solves
         self._J_inv = la.inv(J, check_finite=False)
