@@ -130,7 +130,7 @@ class TwoLinkArm:
         # rotor 2's mass sits at the tip of link 1 with the tip body (same point)
         tips = (props.tip_mass[0] + props.rotor_mass[1], props.tip_mass[1])
         self.mass = np.concatenate([np.append(L.point_mass, m) for L, m in zip(links, tips)])
-        self.fine_dpsi = la.block_diag(*(L.fine_dpsi for L in links))  # φ at the sub-points, (j, ne)
+        self.fine_dpsi = la.block_diag(*(L.fine_dpsi for L in links))  # φ at the integration points, (j, ne)
         self.integration = la.block_diag(*(L.integration for L in links))  # (k, j)
         self.Phi = la.block_diag(*(L.Phi[None] for L in links)).T  # (ne, 2)
         if links[0].x.size != links[1].x.size or links[0].length != links[1].length:
@@ -197,7 +197,7 @@ class TwoLinkArm:
         return one, phi, zero, one, zero, zero
 
     def _inertia(self, q, v, a):
-        """Generalized inertia forces (b, n) and F·∂²r/∂φ² at the sub-points (b, j) (the geometric stiffness)."""
+        """Generalized inertia forces (b, n) and F·∂²r/∂φ² at the points (b, j) (the geometric stiffness)."""
         q, v, a = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a))
         if self.compiled:
             return kernel.inertia_forces(np.ascontiguousarray(q), np.ascontiguousarray(v), np.ascontiguousarray(a),
@@ -211,7 +211,7 @@ class TwoLinkArm:
         J_t1, J_t2 = self.props.tip_inertia
         E3 = np.concatenate([q[:, 2:], v[:, 2:], a[:, 2:]])  # (3b, ne): e, e', e''
         D = E3 @ self.fine_dpsi.T
-        p, dp, ddp = D[:b], D[b:2 * b], D[2 * b:]  # φ, φ', φ'' at the sub-points
+        p, dp, ddp = D[:b], D[b:2 * b], D[2 * b:]  # φ, φ', φ'' at the integration points
         X, Y, X1, Y1, X2, Y2 = self._tangent(p)
         dp2 = dp * dp
         R = self._integrate(np.concatenate([X, Y, X1 * dp, Y1 * dp, X1 * ddp + X2 * dp2, Y1 * ddp + Y2 * dp2]))
@@ -246,7 +246,7 @@ class TwoLinkArm:
         Q = np.empty_like(q)
         Q[:, 0] = M1 + M2
         Q[:, 1] = M2
-        Fx, Fy = np.split(self._integrate_adjoint(np.concatenate([fx, fy])), 2)  # forces carried to the sub-points
+        Fx, Fy = np.split(self._integrate_adjoint(np.concatenate([fx, fy])), 2)  # forces carried to the integration points
         Q[:, 2:] = (Fx * X1 + Fy * Y1) @ self.fine_dpsi + np.stack([torque_t1 + M2, torque_t2], axis=-1) @ self.Phi.T
         return Q, Fx * X2 + Fy * Y2
 

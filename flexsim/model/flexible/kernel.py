@@ -32,8 +32,9 @@ GEOMETRY_CODES = {"exact": 0, "quadratic": 1, "linear": 2}
 def _link_kinematics(e, ed, edd, D, wh, wp, E, P, geometry, out_r, tang):
     """Positions r, r', r'' at the points and the tip of one link in its frame, and the tangent.
 
-    e, ed, edd: the link's coordinates and rates (n,); D: ψ' at the sub-points (j, n).
-    out_r (6, E P + 1): rx, ry, rx', ry', rx'', ry''; tang (6, j): X, Y, ∂X/∂φ, ∂Y/∂φ, ∂²X/∂φ², ∂²Y/∂φ²."""
+    e, ed, edd: the link's coordinates and rates (n,); D: ψ' at the integration points (j, n).
+    out_r (6, E P + 1): rx, ry, rx', ry', rx'', ry'';
+    tang (6, j): X, Y, ∂X/∂φ, ∂Y/∂φ, ∂²X/∂φ², ∂²Y/∂φ²."""
     j, n = D.shape
     g = np.empty((6, j))
     for s in range(j):
@@ -78,7 +79,7 @@ def _link_kinematics(e, ed, edd, D, wh, wp, E, P, geometry, out_r, tang):
 @njit(cache=True, fastmath=True)
 def _link_forces(fx, fy, tang, D, wh, wp, E, P, moment, Phi, Qe, G):
     """Generalized forces of one link's point forces (fx, fy) (E P + 1,) in its frame, carried to
-    the sub-points and projected on the tangent: Qe (n,) += Σ_s (F·∂r/∂φ)_s ψ'_s + moment Φ, and
+    the integration points and projected on the tangent: Qe (n,) += Σ_s (F·∂r/∂φ)_s ψ'_s + moment Φ, and
     G (j,) = (F·∂²r/∂φ²)_s for the geometric stiffness."""
     j, n = D.shape
     tail_x = fx[E * P]
@@ -107,9 +108,9 @@ def _link_forces(fx, fy, tang, D, wh, wp, E, P, moment, Phi, Qe, G):
 
 @njit(cache=True, fastmath=True)
 def inertia_forces(q, v, a, D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, geometry, coriolis):
-    """Generalized inertia forces M(q) a + h(q, v), shape (b, n), and F·∂²r/∂φ² at the sub-points (b, j1 + j2).
+    """Generalized inertia forces M(q) a + h(q, v), shape (b, n), and F·∂²r/∂φ² at the integration points (b, j1 + j2).
 
-    q, v, a (b, n) with n = 2 + n1 + n2; D1, D2: ψ' at the sub-points of each link; Phi1, Phi2: ψ'(ℓ);
+    q, v, a (b, n) with n = 2 + n1 + n2; D1, D2: ψ' at the integration points of each link; Phi1, Phi2: ψ'(ℓ);
     wh (2, P), wp (2, P, P): the integration weights of each link [m]; mass (2 (E P + 1),): the point
     masses [kg] (each link's tip body last); inertias: J_r1, J_r2, J_t1, J_t2 [kg m²]; geometry: a
     code of :data:`GEOMETRY_CODES`; coriolis: keep 2 α' S r'."""
@@ -208,8 +209,9 @@ def inertia_forces(q, v, a, D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, ge
 
 @njit(cache=True, fastmath=True)
 def residual(q, v, a, tau, K, kelvin_voigt, args):
-    """M(q) a + h(q, v) + K q + c_kv K v − B τ, shape (b, n) (:meth:`~flexsim.model.flexible.arm.TwoLinkArm.residual`);
-    ``args`` the arrays after ``a`` of :func:`inertia_forces`."""
+    """M(q) a + h(q, v) + K q + c_kv K v − B τ, shape (b, n)
+    (:meth:`~flexsim.model.flexible.arm.TwoLinkArm.residual`); ``args`` the arrays after ``a`` of
+    :func:`inertia_forces`."""
     D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, geometry, coriolis = args
     R, _ = inertia_forces(q, v, a, D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, geometry, coriolis)
     R += q @ K.T

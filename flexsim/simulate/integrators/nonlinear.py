@@ -19,14 +19,18 @@ order is not lost at the samples.
 The stage equations are solved by simplified Newton with the matrix
 I⊗M + h a⊗C + h² (a²)⊗K_t (M = M(q), K_t the tangent stiffness with the geometric stiffness of the
 inertia forces carried along the links, both at the step start; C the structural damping), the Coriolis and centrifugal terms
-left to the iteration: they contract it by about h |θ'| per iteration. Its LU factors are reused over steps while Newton
+left to the iteration: they contract it by about h |θ'| per iteration. Its inverse is reused over steps while Newton
 converges in at most ``reuse_iterations`` iterations (and at most
-``reuse_steps`` steps), and are rebuilt otherwise.
+``reuse_steps`` steps), and is rebuilt otherwise.
 
 The system is any object with ``n``, ``tangent_stiffness(q)``, ``geometric_stiffness(q, v, a)``, ``damping()``
 (shape (n, n)), ``residual(q, v, a, u)`` (batched over a leading axis, returning
 M(q) a + f(q, v) − B u) and ``mass_matrix(q)``; see
-:class:`flexsim.model.flexible.arm.TwoLinkArm`.
+:class:`flexsim.model.flexible.arm.TwoLinkArm`. Optionally it offers the
+iterations compiled: ``newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations)
+-> (X, iterations, converged)`` (the steps of :meth:`GaussLegendre._solve_stages`) and
+``corrected_acceleration(q, v, a, u, M_inv, tol, iterations) -> (a, converged)`` (those of
+:meth:`GaussLegendre.acceleration`), each returning None where it has no compiled form.
 """
 
 from __future__ import annotations
@@ -137,7 +141,7 @@ class GaussLegendre:
     def acceleration(self, t: float, q, v, guess=None, tol: float = 1e-6) -> np.ndarray:
         """Accelerations at (t, q, v) from M(q) a = B u − f(q, v), shape (n,).
 
-        From ``guess``, by iterations on the residual with the stored factors of M (the
+        From ``guess``, by iterations on the residual with the stored inverse of M (the
         residual is linear in a: they converge at the rate of the change of M since it was
         factored), else by a fresh M; ``tol`` bounds the last correction [m/s², rad/s²]
         relative to max |a|."""
