@@ -246,7 +246,7 @@ class TwoLinkArm:
         Q = np.empty_like(q)
         Q[:, 0] = M1 + M2
         Q[:, 1] = M2
-        Fx, Fy = np.split(self._integrate_adjoint(np.concatenate([fx, fy])), 2)  # forces carried to the integration points
+        Fx, Fy = np.split(self._integrate_adjoint(np.concatenate([fx, fy])), 2)  # carried to the integration points
         Q[:, 2:] = (Fx * X1 + Fy * Y1) @ self.fine_dpsi + np.stack([torque_t1 + M2, torque_t2], axis=-1) @ self.Phi.T
         return Q, Fx * X2 + Fy * Y2
 

@@ -108,7 +108,8 @@ def _link_forces(fx, fy, tang, D, wh, wp, E, P, moment, Phi, Qe, G):
 
 @njit(cache=True, fastmath=True)
 def inertia_forces(q, v, a, D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, geometry, coriolis):
-    """Generalized inertia forces M(q) a + h(q, v), shape (b, n), and F·∂²r/∂φ² at the integration points (b, j1 + j2).
+    """Generalized inertia forces M(q) a + h(q, v), shape (b, n), and F·∂²r/∂φ² at the integration points,
+    shape (b, j1 + j2).
 
     q, v, a (b, n) with n = 2 + n1 + n2; D1, D2: ψ' at the integration points of each link; Phi1, Phi2: ψ'(ℓ);
     wh (2, P), wp (2, P, P): the integration weights of each link [m]; mass (2 (E P + 1),): the point
