@@ -22,6 +22,11 @@ from typing import Any
 from flexsim.errors import PluginError, did_you_mean
 
 
+#: (kind, resolved path, names added) of every user plugin file imported in this process (its code ran);
+#: the command line prints them
+LOADED_FILES: list[tuple[str, str, list[str]]] = []
+
+
 class _Required:
     """Type of :data:`REQUIRED`."""
 
@@ -199,9 +204,14 @@ class Registry(dict):
         except PluginError as exc:
             sys.modules.pop(spec.name, None)
             raise PluginError(f"{path}: {exc}") from None
+        except SystemExit as exc:  # a user's file must not end the command silently
+            sys.modules.pop(spec.name, None)
+            raise PluginError(f"{path}: importing the {self.kind} file called SystemExit({exc.code!r}); "
+                              "a plugin file must define and register classes, not exit") from None
         except Exception as exc:  # a user's file: report it on one line
             sys.modules.pop(spec.name, None)
             raise PluginError(f"{path}: importing the {self.kind} file failed: {type(exc).__name__}: {exc}") from None
         added = sorted(set(self) - before)
         self._files[resolved] = added
+        LOADED_FILES.append((self.kind, resolved, added))
         return added

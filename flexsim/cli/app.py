@@ -17,6 +17,7 @@ import sys
 from flexsim import __version__
 from flexsim.cli import compare, converge, diagnose, export, info, listing, modes, plot, poles, run, sweep
 from flexsim.errors import FlexsimError
+from flexsim.registry import LOADED_FILES
 
 #: The sub-commands, in the order ``flexsim --help`` lists them.
 COMMANDS = [modes, converge, run, plot, info, export, poles, sweep, compare, diagnose, listing]
@@ -44,12 +45,20 @@ def main(argv: list[str] | None = None) -> int:
     except FlexsimError as exc:
         print(f"flexsim {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except SystemExit as exc:  # raised by a plugin's code while the command ran
+        print(f"flexsim {args.command}: error: a plugin called SystemExit({exc.code!r}) while the command ran; "
+              "plugins must return values or raise exceptions", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"flexsim {args.command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # output piped into a reader that stopped early (| head)
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    finally:
+        for kind, path, names in LOADED_FILES:  # loading a plugin file ran its code: say so
+            print(f"flexsim: loaded {kind} file {path} (its code ran): {', '.join(names) or 'nothing registered'}",
+                  file=sys.stderr)
 
 
 if __name__ == "__main__":  # pragma: no cover

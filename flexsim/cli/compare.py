@@ -9,6 +9,7 @@ from pathlib import Path
 from flexsim.cli.common import print_json
 from flexsim.errors import FlexsimError
 from flexsim.files import history, measurement, modelfile
+from flexsim.files.output import check_output_directory
 from flexsim.model.effects import load_user_effects
 
 
@@ -49,6 +50,8 @@ class Progress:
 
 def load_inputs(args):
     """Model spec and measurement of the command line (user effect files loaded first)."""
+    if getattr(args, "output", None):
+        check_output_directory(args.output)  # before the work, not after it
     for file in args.effects:
         load_user_effects(file)
     spec = modelfile.load(args.model)

@@ -11,6 +11,7 @@ import math
 from flexsim.errors import FlexsimError
 from flexsim.files import archive
 from flexsim.files.export import export
+from flexsim.files.output import check_output
 
 
 def add_parser(sub) -> None:
@@ -40,6 +41,7 @@ def parse_noise(items: list[str]) -> dict[str, float]:
 
 
 def run(args) -> int:
+    check_output(args.output, "measurement")
     source = archive.load(args.archive)
     m = export(source, args.output, parse_noise(args.noise_std))
     left_out = [name for name in source.channels if name not in m.channels]

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from flexsim.errors import FlexsimError
 from flexsim.files import archive
+from flexsim.files.output import check_output
 
 
 def add_parser(sub) -> None:
@@ -24,9 +25,7 @@ def output_path(archives: list[str], output: str | None) -> Path:
     path = Path(output)
     if path.suffix.lower() != ".png":
         raise FlexsimError(f"-o {output!r}: expected a .png file, e.g. -o {path.with_suffix('.png')}")
-    if not path.parent.is_dir():
-        raise FlexsimError(f"-o {output!r}: directory {str(path.parent)!r} does not exist; create it first")
-    return path
+    return check_output(path, "figure")
 
 
 def run(args) -> int:

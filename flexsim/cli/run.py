@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from flexsim.cli.common import parse_assignments
+from flexsim.errors import FlexsimError
 from flexsim.files import archive, scenario
+from flexsim.files.output import OutputLock, check_output
 from flexsim.simulate import runner
 
 
@@ -20,6 +22,7 @@ def add_parser(sub) -> None:
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scenario key (solver.dt=1e-4) or a model parameter (link.EI=3.0)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--force", action="store_true", help="replace an existing file at -o that is not a flexsim archive")
     p.set_defaults(func=run)
 
 
@@ -55,16 +58,29 @@ def summary(result) -> str:
     return "\n".join(lines)
 
 
+def default_output(name: str) -> Path:
+    """``results/<name>.h5``; the scenario's name was checked to hold no path separator."""
+    results = Path("results")
+    if results.exists() and not results.is_dir():
+        raise FlexsimError("results: is a regular file; the default archive goes to results/<name>.h5; give -o")
+    results.mkdir(exist_ok=True)
+    return results / f"{name}.h5"
+
+
 def run(args) -> int:
     sc = scenario.load(args.scenario, parse_assignments(args.set))
-    progress = Progress(enabled=not args.quiet)
-    try:
-        result = runner.run(sc, progress=progress)
-    finally:
-        progress.close()
-    out = Path(args.output) if args.output else Path("results") / f"{sc.name}.h5"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    archive.write(result, out, provenance={"command_line": ["flexsim", *sys.argv[1:]]})
+    out = Path(args.output) if args.output else default_output(sc.name)
+    check_output(out, "archive", force=args.force, option="-o" if args.output else "default archive")
+    with OutputLock(out):
+        progress = Progress(enabled=not args.quiet)
+        try:
+            result = runner.run(sc, progress=progress)
+        finally:
+            progress.close()
+        try:
+            archive.write(result, out, provenance={"command_line": ["flexsim", *sys.argv[1:]]})
+        except OSError as exc:
+            raise FlexsimError(f"{out}: cannot write the archive: {exc.strerror or exc}") from None
     print(f"scenario {sc.name}: {result.message or 'finished'}")
     print(summary(result))
     print(f"archive: {out}")

@@ -7,8 +7,12 @@ effects added to it. The format is documented in ``docs/model_files.md``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+
+import numpy as np
+from scipy import sparse
 
 from flexsim.errors import ModelFileError, did_you_mean, located
 from flexsim.files.toml import read_toml
@@ -21,6 +25,32 @@ TOP_LEVEL_KEYS = ("arm", "name", "description", "reference", "mesh", "effects", 
 #: keys of the [configuration] table (two-link arm: the linearization point) [rad]
 CONFIGURATION_KEYS = ("theta1", "theta2")
 MESH_KEYS = ("elements",)
+#: beam elements per link the assembly accepts: the state matrix of n elements is dense,
+#: (4 n + 4)^2 float64 numbers, 0.5 GiB at this limit; converged results need 32 (docs/model_files.md)
+MAX_ELEMENTS = 2048
+#: physical range of a nonzero arm parameter by unit [SI]: robot arms from a 1 mm flexure to a 1 km boom.
+#: Outside it the assembled matrices lose all digits (EI/h^3 overflows, eigenvalues of M^-1 K lose
+#: their relative precision) long before the floating-point limits (docs/model_files.md, "Bounds").
+PHYSICAL_RANGES = {
+    "m": (1e-3, 1e3),
+    "kg/m": (1e-6, 1e6),
+    "kg": (1e-9, 1e9),
+    "N m^2": (1e-9, 1e12),
+    "kg m^2": (1e-12, 1e9),
+}
+
+
+def check_parameter(p: Parameter, value: object) -> str | None:
+    """The fault of an arm parameter's value (declaration, then :data:`PHYSICAL_RANGES`), or None."""
+    fault = p.check(value)
+    if fault:
+        return fault
+    lo, hi = PHYSICAL_RANGES.get(p.unit, (None, None))
+    value = float(value)
+    if lo is not None and value != 0 and not lo <= abs(value) <= hi:
+        return (f"{value:g} {p.unit} lies outside the physical range [{lo:g}, {hi:g}] {p.unit} of flexsim's arms "
+                "(docs/model_files.md, Bounds); check the unit (SI)")
+    return None
 
 
 def _arm_parameters(arm: str) -> tuple[Parameter, ...]:
@@ -73,10 +103,10 @@ class ModelSpec:
         elements = self.elements
         declared = {p.name: p for p in _arm_parameters(self.arm)}
         for key, value in overrides.items():
-            if key == "mesh.elements":
+            if key in ("mesh.elements", "solver.elements"):
                 elements = _check_elements(value, where, key)
             elif key in declared:
-                fault = declared[key].check(value)
+                fault = check_parameter(declared[key], value)
                 if fault:
                     raise ModelFileError(located(where, key, fault))
                 params[key] = float(value)
@@ -91,6 +121,11 @@ class ModelSpec:
 def _check_elements(value, path, key="mesh.elements") -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ModelFileError(located(path, key, f"must be a whole number >= 1; got {value!r}"))
+    if value > MAX_ELEMENTS:
+        states = 4 * value + 4
+        raise ModelFileError(located(path, key, f"{value} elements per link exceed the limit of {MAX_ELEMENTS}: its dense "
+                                     f"state matrix alone would need {8.0 * states * states / 2**30:.3g} GiB "
+                                     f"(({states})^2 float64); 32 elements converge the first modes to 1e-6"))
     return int(value)
 
 
@@ -110,6 +145,8 @@ def parse(data: dict, path: str | None = None, text: str = "") -> ModelSpec:
             continue
         if isinstance(data[key], dict) and key in groups:
             continue
+        if key in groups or key in ("mesh", "configuration"):
+            raise ModelFileError(located(where, key, f"must be a table [{key}]; got {data[key]!r}"))
         choices = list(TOP_LEVEL_KEYS) + groups
         raise ModelFileError(
             located(where, key, f"unknown key{did_you_mean(key, choices)}; allowed: {', '.join(choices)}")
@@ -125,7 +162,7 @@ def parse(data: dict, path: str | None = None, text: str = "") -> ModelSpec:
                 raise ModelFileError(
                     located(where, name, f"unknown parameter{did_you_mean(name, declared)}; known: {', '.join(sorted(declared))}")
                 )
-            fault = declared[name].check(value)
+            fault = check_parameter(declared[name], value)
             if fault:
                 raise ModelFileError(located(where, name, fault))
             params[name] = float(value)
@@ -167,6 +204,8 @@ def parse(data: dict, path: str | None = None, text: str = "") -> ModelSpec:
 
 def _check_configuration(table, arm: str, where: str) -> dict:
     """The ``[configuration]`` table: joint angles [rad] (two-link arm only)."""
+    if not isinstance(table, dict):
+        raise ModelFileError(located(where, "configuration", f"must be a table [configuration] with theta1, theta2 [rad]; got {table!r}"))
     if not table:
         return {}
     if arm != "two_link":
@@ -177,8 +216,8 @@ def _check_configuration(table, arm: str, where: str) -> dict:
     for key, value in table.items():
         if key not in CONFIGURATION_KEYS:
             raise ModelFileError(located(where, f"configuration.{key}", f"unknown key{did_you_mean(key, CONFIGURATION_KEYS)}; allowed: theta1, theta2 [rad]"))
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
-            raise ModelFileError(located(where, f"configuration.{key}", f"must be a number [rad]; got {value!r}"))
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ModelFileError(located(where, f"configuration.{key}", f"must be a finite number [rad]; got {value!r}"))
         out[key] = float(value)
     return out
 
@@ -207,4 +246,17 @@ def build(spec: ModelSpec) -> Model:
         model = ARMS[spec.arm].build(spec.params, spec.elements)
     if spec.effects:
         model = apply_effects(model, spec.effects, where=spec.path or spec.name)
+    _check_conditioning(model, spec)
     return model
+
+
+def _check_conditioning(model: Model, spec: ModelSpec) -> None:
+    """Refuse assembled matrices that are not finite (parameters at the edges of their ranges combined)."""
+    for symbol in ("M", "K"):
+        matrix = getattr(model, symbol, None)
+        if matrix is None:
+            continue
+        values = matrix.data if sparse.issparse(matrix) else np.asarray(matrix, dtype=float)
+        if not np.all(np.isfinite(values)):
+            raise ModelFileError(located(spec.path or spec.name, None, f"the assembled {symbol} matrix is not finite; "
+                                         "the parameters together leave floating point (docs/model_files.md, Bounds)"))

@@ -9,6 +9,7 @@ the solver and the outputs. Every key, unit and default is documented in
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,6 +36,9 @@ INITIAL_STATES = ("rest", "equilibrium")
 BACKENDS = ("custom", "exudyn")
 
 SOLVER_DEFAULTS = {"backend": "custom", "integrator": "newmark", "dt": 1e-4, "t_end": 1.0}
+#: most time steps a run may take (t_end/dt): 1e8 steps of a 32-element arm take hours, and more would
+#: need more than a few GiB for the stored channels alone
+MAX_STEPS = 100_000_000
 
 
 @dataclass(frozen=True)
@@ -76,13 +80,20 @@ class Scenario:
     overrides: dict = field(default_factory=dict)
 
 
-def _check_table(where: str, table_name: str, table: dict) -> None:
+def _blame(where: str, key: str, overrides: dict) -> str:
+    """``"--set"`` when the command line set ``key`` (or a key under it), else the scenario file ``where``."""
+    if any(k == key or k.startswith(key + ".") for k in overrides):
+        return f"{where}: --set"
+    return where
+
+
+def _check_table(where: str, table_name: str, table: dict, overrides: dict | None = None) -> None:
     allowed = SCHEMA[table_name]
     for key, value in table.items():
         dotted = f"{table_name}.{key}" if table_name else key
         if key not in allowed:
             raise ScenarioError(
-                located(where, dotted, f"unknown key{did_you_mean(key, allowed)}; allowed in "
+                located(_blame(where, dotted, overrides or {}), dotted, f"unknown key{did_you_mean(key, allowed)}; allowed in "
                         f"{'[' + table_name + ']' if table_name else 'the top level'}: {', '.join(allowed)}")
             )
         types = allowed[key]
@@ -92,7 +103,7 @@ def _check_table(where: str, table_name: str, table: dict) -> None:
             ok = isinstance(value, types)
         if not ok:
             names = " or ".join(t.__name__.replace("dict", "table").replace("list", "array") for t in types)
-            raise ScenarioError(located(where, dotted, f"must be {names}; got {value!r}"))
+            raise ScenarioError(located(_blame(where, dotted, overrides or {}), dotted, f"must be {names}; got {value!r}"))
 
 
 def _set_dotted(data: dict, key: str, value, where: str) -> None:
@@ -115,14 +126,23 @@ def parse(data: dict, path: str | None = None, text: str = "", overrides: dict |
         if key.split(".")[0] in PARAMETER_GROUPS + ("mesh",):
             model_overrides[key] = value
         else:
-            _set_dotted(data, key, value, "--set")
-    _check_table(where, "", data)
+            _set_dotted(data, key, value, f"{where}: --set")
+    _check_table(where, "", data, overrides)
     for table in ("initial", "solver", "outputs"):
-        _check_table(where, table, data.get(table, {}))
+        _check_table(where, table, data.get(table, {}), overrides)
     if "model" not in data:
         raise ScenarioError(located(where, "model", "missing: the model file, e.g. model = \"../models/liu2016.toml\""))
+    run_name = str(data.get("name") or (Path(path).stem if path else "scenario"))
+    if not run_name or "/" in run_name or "\\" in run_name or run_name in (".", "..") or "\0" in run_name:
+        raise ScenarioError(located(_blame(where, "name", overrides), "name", f"{run_name!r} is not a run name: it names the "
+                                    "archive results/<name>.h5 and must hold no path separator; use -o for another place"))
     base = Path(path).parent if path else Path(".")
+    if not str(data["model"]).strip():
+        raise ScenarioError(located(where, "model", "is empty; give the model file, e.g. model = \"../models/liu2016.toml\""))
     model_path = (base / data["model"]).resolve() if not Path(data["model"]).is_absolute() else Path(data["model"])
+    if model_path.exists() and not model_path.is_file():
+        raise ScenarioError(located(where, "model", f"{data['model']!r} is not a file (looked at {model_path}); "
+                                    "give the model file, e.g. model = \"../models/liu2016.toml\""))
     if not model_path.exists():
         raise ScenarioError(
             located(where, "model", f"model file {data['model']!r} not found (looked for {model_path}); "
@@ -132,10 +152,10 @@ def parse(data: dict, path: str | None = None, text: str = "", overrides: dict |
         spec = modelfile.load(model_path)
         params = {**{k: v for k, v in data.get("parameters", {}).items()}, **model_overrides}
         solver_elements = data.get("solver", {}).get("elements")
-        if solver_elements is not None:
-            params.setdefault("mesh.elements", solver_elements)
+        if solver_elements is not None and "mesh.elements" not in params:
+            spec = spec.with_overrides({"solver.elements": solver_elements}, where=_blame(where, "solver.elements", overrides))
         if params:
-            spec = spec.with_overrides(params, where=f"{where}: parameters" if not model_overrides else where)
+            spec = spec.with_overrides(params, where=f"{where}: parameters" if not model_overrides else f"{where}: --set")
     except ModelFileError as exc:
         raise ScenarioError(str(exc)) from None
     solver = {**SOLVER_DEFAULTS, **data.get("solver", {})}
@@ -149,20 +169,40 @@ def parse(data: dict, path: str | None = None, text: str = "", overrides: dict |
             raise ScenarioError(located(where, f"solver.{key}", f"is not an option of integrator {solver['integrator']!r}; its options: {', '.join(declared) or 'none'}"))
         fault = declared[key].check(solver[key]) if key in solver else None
         if fault:
-            raise ScenarioError(located(where, f"solver.{key}", fault))
+            raise ScenarioError(located(_blame(where, f"solver.{key}", overrides), f"solver.{key}", fault))
+    if "beta" in declared and "beta" in solver and not solver["beta"] > 0:
+        raise ScenarioError(located(_blame(where, "solver.beta", overrides), "solver.beta",
+                                    f"must be > 0; got {solver['beta']!r}: beta = 0 is the explicit central-difference "
+                                    "method, which this implicit Newmark solver cannot take (it divides by beta); "
+                                    "use beta = 0.25 (average acceleration, Newmark 1959)"))
     dt, t_end = float(solver["dt"]), float(solver["t_end"])
-    if not dt > 0:
-        raise ScenarioError(located(where, "solver.dt", f"must be > 0 [s]; got {dt!r}"))
-    if not t_end > 0:
-        raise ScenarioError(located(where, "solver.t_end", f"must be > 0 [s]; got {t_end!r}"))
+    if not math.isfinite(dt) or not dt > 0:
+        raise ScenarioError(located(_blame(where, "solver.dt", overrides), "solver.dt", f"must be a finite number > 0 [s]; got {dt!r}"))
+    if not math.isfinite(t_end) or not t_end > 0:
+        raise ScenarioError(located(_blame(where, "solver.t_end", overrides), "solver.t_end", f"must be a finite number > 0 [s]; got {t_end!r}"))
+    if t_end / dt > MAX_STEPS:
+        raise ScenarioError(located(_blame(where, "solver.t_end", overrides), "solver.t_end",
+                                    f"t_end/dt = {t_end / dt:.3g} steps exceeds the limit of {MAX_STEPS:.0e} steps; "
+                                    "shorten t_end or lengthen dt"))
     if dt > t_end:
         raise ScenarioError(located(where, "solver.dt", f"step {dt:g} s is larger than the end time solver.t_end = {t_end:g} s; choose dt <= t_end (e.g. dt = {t_end / 1000:g})"))
     steps = t_end / dt
     if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
         raise ScenarioError(located(where, "solver.dt", f"step {dt:g} s does not divide t_end = {t_end:g} s into whole steps; choose t_end/dt a whole number"))
     outputs = dict(data.get("outputs", {}))
-    if outputs.get("every", 1) < 1:
-        raise ScenarioError(located(where, "outputs.every", f"must be >= 1; got {outputs['every']}"))
+    every = outputs.get("every", 1)
+    if every < 1:
+        raise ScenarioError(located(_blame(where, "outputs.every", overrides), "outputs.every", f"must be >= 1; got {every}"))
+    if round(steps) // every < 1:
+        raise ScenarioError(located(_blame(where, "outputs.every", overrides), "outputs.every",
+                                    f"keeping every {every}th of {round(steps)} steps stores fewer than 2 samples; "
+                                    f"choose every <= {max(1, round(steps) // 2)}"))
+    if "channels" in outputs:
+        channels = outputs["channels"]
+        if not channels or not all(isinstance(c, str) for c in channels):
+            raise ScenarioError(located(_blame(where, "outputs.channels", overrides), "outputs.channels",
+                                        f"must be a non-empty array of channel names; got {channels!r} "
+                                        "(leave the key out to store every channel)"))
     initial = dict(data.get("initial", {}))
     state = initial.get("state", "rest")
     if state not in INITIAL_STATES:
@@ -184,7 +224,7 @@ def parse(data: dict, path: str | None = None, text: str = "", overrides: dict |
             raise ScenarioError(located(where, f"inputs.{name}", "must be a signal table, e.g. {type = \"constant\", value = 0.9}"))
         _build_signal(sig, f"{where}: inputs.{name}", base)
     return Scenario(
-        name=str(data.get("name") or (Path(path).stem if path else "scenario")),
+        name=run_name,
         model=spec,
         inputs=inputs,
         initial=initial,

@@ -34,6 +34,38 @@ def input_function(model: Model, signals: Mapping[str, Signal]) -> Callable[[np.
     return r
 
 
+def stop_at_nonfinite(result: Result) -> Result:
+    """Cut ``result`` at its first non-finite sample and mark it failed, naming the time and the channels.
+
+    A state that overflows (an input of 1e306 N m, an unstable step) turns every later sample into
+    inf or NaN; such a run is not a success and must not be stored as one. The samples before the
+    fault are kept (at least the first), ``success`` is set False and ``message`` says when and where.
+    """
+    bad = np.zeros(np.asarray(result.time).size, dtype=bool)
+    names = []
+    for name, values in result.channels.items():
+        fault = ~np.isfinite(np.asarray(values, dtype=float))
+        if fault.any():
+            names.append(name)
+            bad |= fault
+    if not bad.any():
+        return result
+    k = int(np.argmax(bad))
+    t = float(result.time[k])
+    keep = max(k, 1)
+    result.time = result.time[:keep]
+    result.channels = {name: values[:keep] for name, values in result.channels.items()}
+    for attr in ("states", "fields"):
+        table = getattr(result, attr, None)
+        if isinstance(table, dict):
+            setattr(result, attr, {name: v[:keep] for name, v in table.items()})
+    result.success = False
+    result.message = (f"the state became non-finite at t = {t:.6g} s (channels {', '.join(names[:4])}"
+                      f"{' ...' if len(names) > 4 else ''}); the run was stopped there: check the input "
+                      "amplitudes and the step dt")
+    return result
+
+
 def simulate(
     model: Model,
     signals: Mapping[str, Signal],
@@ -86,6 +118,7 @@ def simulate(
     result = solver.run(t_end, output_every=output_every, channels=channels, keep_states=keep_states,
                         progress=progress)
     wall = _time.perf_counter() - wall0
+    stop_at_nonfinite(result)
     if keep_states:
         # the archive keeps the coordinates as fields ``state.q``, ... beside the deflections
         result.fields = {f"state.{k}": v for k, v in result.states.items()}

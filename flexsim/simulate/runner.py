@@ -24,11 +24,12 @@ from flexsim import __version__
 from flexsim.backends import exudyn as exudyn_backend
 from flexsim.controllers import close, resolve_controller
 from flexsim.controllers.base import Controller
-from flexsim.errors import ScenarioError, located
+from flexsim.errors import FlexsimError, ScenarioError, did_you_mean, located
 from flexsim.files import modelfile, scenario as scenario_mod
+from flexsim.model.arms import ARMS
 from flexsim.model.form import Model
 from flexsim.result import Result
-from flexsim.simulate.driver import input_function, simulate
+from flexsim.simulate.driver import input_function, simulate, stop_at_nonfinite
 from flexsim.simulate.initial import InitialState, initial_state
 
 #: integrator options a scenario's ``[solver]`` table may carry
@@ -111,18 +112,25 @@ def resolve(sc: scenario_mod.Scenario) -> ResolvedScenario:
         names = [e.get("name") for e in sc.model.effects]
         raise ScenarioError(located(where, "model", f"effects {names} of the model file are not modelled by the exudyn "
                                     "backend; run with solver.backend = \"custom\" or remove them"))
-    plant = modelfile.build(sc.model)
+    try:
+        plant = modelfile.build(sc.model)
+    except FlexsimError as exc:
+        raise ScenarioError(located(where, "model", str(exc))) from None
     signals = scenario_mod.signals(sc)
+    _check_channels(sc, plant, where)
     controller = resolve_controller(sc.controller, where, base) if sc.controller else None
     model, info, backend_options = plant, {}, None
     if backend == "custom":
-        if controller is not None:
-            model, signals, info = close(plant, controller, signals)
-        initial = initial_state(model, sc.initial, where)
-        initializer = model.info.get("controller_initializer")
-        if initializer is not None:
-            r0 = input_function(model, signals)(np.array([0.0]))[0]
-            initial = replace(initial, z=initializer(model, initial.q, initial.v, initial.z, r0))
+        try:
+            if controller is not None:
+                model, signals, info = close(plant, controller, signals)
+            initial = initial_state(model, sc.initial, where)
+            initializer = model.info.get("controller_initializer")
+            if initializer is not None:
+                r0 = input_function(model, signals)(np.array([0.0]))[0]
+                initial = replace(initial, z=initializer(model, initial.q, initial.v, initial.z, r0))
+        except KeyError as exc:
+            raise _wrong_arm(sc, exc, where) from None
     else:
         # the backend reaches the equilibrium with its own statics; a perturbation is its configuration
         table = {k: v for k, v in sc.initial.items() if k not in ("perturbation", "perturbation_shape")}
@@ -148,6 +156,28 @@ def resolve(sc: scenario_mod.Scenario) -> ResolvedScenario:
     )
 
 
+def _check_channels(sc: scenario_mod.Scenario, plant: Model, where: str) -> None:
+    """``outputs.channels`` must name channels of the model (with the nearest name suggested)."""
+    known = list(plant.channels)
+    for name in sc.outputs.get("channels") or ():
+        if name not in plant.channels:
+            blame = f"{where}: --set" if "outputs.channels" in sc.overrides else where
+            raise ScenarioError(located(blame, "outputs.channels", f"unknown channel {name!r} of arm {sc.model.arm!r}"
+                                        f"{did_you_mean(name, known)}; known: {', '.join(known)}"))
+
+
+def _wrong_arm(sc: scenario_mod.Scenario, exc: KeyError, where: str) -> ScenarioError:
+    """A controller that looked up a parameter or channel the scenario's arm does not have."""
+    key = exc.args[0] if exc.args else ""
+    owners = [arm for arm, module in ARMS.items()
+              if key in {p.name for p in module.PARAMETERS} | {c.name for c in module.CHANNELS}]
+    for_arm = f"; it is written for the {' or '.join(owners)} arm" if owners else ""
+    name = sc.controller.get("name", "") if sc.controller else ""
+    return ScenarioError(located(where, "controller", f"controller {name!r} needs {key!r}, which the "
+                                 f"{sc.model.arm} arm of model {sc.model.path or sc.model.name} does not have"
+                                 f"{for_arm}; point model at a model file of that arm"))
+
+
 def execute(rs: ResolvedScenario, progress=None) -> Result:
     """Run a resolved scenario on its backend; the Result's metadata says how it was obtained."""
     if rs.backend == "custom":
@@ -167,6 +197,7 @@ def execute(rs: ResolvedScenario, progress=None) -> Result:
             channels=rs.channels, keep_states=rs.keep_states, progress=progress, initial=equilibrium,
         )
         controller_info = result.metadata.get("controller", {})
+    stop_at_nonfinite(result)
     result.metadata.update(rs.provenance)
     result.metadata.update({"controller": controller_info, "initial_state": rs.initial.state,
                             "flexsim_version": __version__})
@@ -180,6 +211,14 @@ def execute(rs: ResolvedScenario, progress=None) -> Result:
 def run(sc: scenario_mod.Scenario, progress=None) -> Result:
     """Simulate a scenario and return its Result, provenance in ``metadata``."""
     wall0 = _time.perf_counter()
-    result = execute(resolve(sc), progress=progress)
+    where = sc.path or sc.name
+    rs = resolve(sc)
+    try:
+        result = execute(rs, progress=progress)
+    except ScenarioError:
+        raise
+    except FlexsimError as exc:  # integrator options, an unstable loop or step: name the scenario and its [solver]
+        text = str(exc)
+        raise ScenarioError(text if text.startswith(str(where)) else located(where, "solver", text)) from None
     result.metadata["wall_time"] = _time.perf_counter() - wall0
     return result

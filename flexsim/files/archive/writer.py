@@ -35,6 +35,7 @@ from flexsim.files.archive.layout import (
     git_commit,
     platform_string,
 )
+from flexsim.files.output import remove_stale_temporaries
 from flexsim.result import Result
 
 __all__ = ["temporary_path", "write"]
@@ -260,6 +261,7 @@ def write(result: Result, path: str | os.PathLike, provenance: Mapping[str, obje
         raise ArchiveError(located(path, None, f"directory {str(path.parent)!r} does not exist; create it first"))
     plan = _plan(result, path, provenance)
     tmp = temporary_path(path)
+    remove_stale_temporaries(path)  # hidden leftovers of writers that were killed
     try:
         tmp.unlink(missing_ok=True)  # a leftover of an earlier process with the same pid
         _write_file(tmp, plan)
