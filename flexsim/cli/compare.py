@@ -9,6 +9,7 @@ from pathlib import Path
 from flexsim.cli.common import print_json
 from flexsim.errors import FlexsimError
 from flexsim.files import history, measurement, modelfile
+from flexsim.files.measurement.data import check_comparable
 from flexsim.files.output import check_output_directory
 from flexsim.model.effects import load_user_effects
 
@@ -60,6 +61,7 @@ def load_inputs(args):
             raise FlexsimError(f"--elements must be >= 1; got {args.elements}")
         spec = spec.with_overrides({"mesh.elements": args.elements})
     meas = measurement.read(args.measurement)
+    check_comparable(meas, str(args.measurement))
     return spec, meas
 
 

@@ -61,7 +61,10 @@ def parse_configuration(items: list[str] | None, arm: str) -> tuple[float, float
     for key, value in parse_assignments(items, "--config").items():
         if key not in CONFIG_KEYS:
             raise FlexsimError(f"--config {key}: unknown configuration key; known: {', '.join(CONFIG_KEYS)}")
-        theta[CONFIG_KEYS[key]] = parse_angle(value, f"--config {key}")
+        angle = parse_angle(value, f"--config {key}")
+        if not math.isfinite(angle):
+            raise FlexsimError(f"--config {key}: must be a finite angle; got {value!r}")
+        theta[CONFIG_KEYS[key]] = angle
     return tuple(theta)
 
 
@@ -75,6 +78,9 @@ def run(args) -> int:
     if args.count < 1:
         raise FlexsimError(f"--count must be >= 1; got {args.count}")
     theta = parse_configuration(args.config, spec.arm)
+    if theta is None and spec.configuration:  # the model file's [configuration], unless --config overrides it
+        theta = (spec.configuration.get("theta1", DEFAULT_CONFIGURATION[0]),
+                 spec.configuration.get("theta2", DEFAULT_CONFIGURATION[1]))
     data = frequencies(spec, args.count, theta, args.basis, args.mu)
     if args.json:
         print_json(data)

@@ -236,6 +236,8 @@ def ljung_box(residual: np.ndarray, lags: int = LJUNG_BOX_LAGS) -> tuple[float, 
     n = e.size
     denom = float(np.dot(e, e)) or 1.0
     lags = min(lags, n // 4)
+    if lags < 1:  # fewer than 4 samples: no lag to test (the p-value and lag-1 autocorrelation are undefined)
+        return float("nan"), float("nan")
     rho = np.array([float(np.dot(e[:-k], e[k:])) / denom for k in range(1, lags + 1)])
     q = n * (n + 2.0) * float(np.sum(rho**2 / (n - np.arange(1, lags + 1))))
     return float(stats.chi2.sf(q, lags)), float(rho[0])

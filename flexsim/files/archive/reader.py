@@ -246,6 +246,9 @@ def load(path: str | os.PathLike, *, allow_incomplete: bool = False) -> Archive:
     try:
         with h5py.File(path, "r") as f:
             return _read(path, f, allow_incomplete)
-    except OSError as exc:  # h5py reports damaged and truncated files as OSError
+    except ArchiveError:
+        raise
+    except (OSError, KeyError, ValueError, RuntimeError) as exc:  # h5py reports damaged, truncated and partly
+        # written files as OSError, or as KeyError/RuntimeError on an object whose header was never written
         reason = " ".join(str(exc).split())
         raise _fail(path, f"HDF5 file cannot be read ({reason}); it is damaged or truncated, write it again") from None

@@ -267,6 +267,37 @@ def _checked_channels(where: str, arm: str, channels: Mapping, n: int) -> dict[s
     return {name: channels[name] for name in ARM_CHANNELS[arm] if name in channels}
 
 
+#: largest magnitude of a measured value that can be compared with a model [SI unit of its channel]:
+#: angles, rates, forces and torques of robot arms stay many decades below it, and its square (1e24)
+#: keeps every residual statistic finite
+MAX_MAGNITUDE = 1e12
+#: fewest samples a measurement needs to be compared: 8 windows of 4 (judge.residuals)
+MIN_SAMPLES = 32
+
+
+def check_comparable(m: "Measurement", where: str) -> None:
+    """Refuse a valid measurement that cannot be judged: too few samples, or values no arm produces.
+
+    The format allows any finite value and 2 samples; comparing needs :data:`MIN_SAMPLES` samples (time
+    windows, a spectrum and a whiteness test of the residual) and values within :data:`MAX_MAGNITUDE`
+    (their squares must stay finite).
+
+    Raises
+    ------
+    MeasurementFormatError
+        Naming the file, the field and the limit.
+    """
+    if m.time.size < MIN_SAMPLES:
+        raise _fail(where, "time", f"has {m.time.size} samples; comparing needs at least {MIN_SAMPLES} (time "
+                    "windows, a spectrum and a whiteness test of the residual)")
+    for name, channel in m.channels.items():
+        big = np.flatnonzero(np.abs(channel.values) > MAX_MAGNITUDE)
+        if big.size:
+            raise _fail(where, f"channel {name}", f"{float(channel.values[big[0]])!r} at index {big[0]} exceeds "
+                        f"{MAX_MAGNITUDE:g} [{channel.unit}], beyond any arm flexsim models (its squares would "
+                        "overflow the residual statistics); check the unit and scale")
+
+
 def _check_channel(where: str, arm: str, channel: Channel, n: int) -> None:
     known = ARM_CHANNELS[arm]
     place = f"channel {channel.name}"

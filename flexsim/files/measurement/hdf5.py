@@ -7,6 +7,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from flexsim.errors import MeasurementFormatError
+
 from flexsim.files.measurement.data import (Channel, FORMAT, FORMAT_VERSION, Measurement, _CHANNEL_ATTRS, _ROOT_KEYS,
     _ROOT_MEMBERS, _as_float, _as_text, _check_arm, _check_header, _check_known, _fail)
 
@@ -15,7 +17,10 @@ def _read_hdf5(path: Path, where: str) -> Measurement:
     try:
         with h5py.File(path, "r") as f:
             return _from_hdf5(f, where)
-    except (OSError, RuntimeError) as exc:  # h5py reports damaged and truncated files as OSError
+    except MeasurementFormatError:
+        raise
+    except (OSError, RuntimeError, KeyError, ValueError, TypeError) as exc:  # h5py reports damaged and truncated
+        # files as OSError, and objects of a partly written file (a killed writer) as KeyError or ValueError
         reason = " ".join(str(exc).split())
         raise _fail(
             where, "file", f"HDF5 file cannot be read ({reason}); it is damaged or incomplete, write it again"
