@@ -82,6 +82,9 @@ def run(args) -> int:
         theta = (spec.configuration.get("theta1", DEFAULT_CONFIGURATION[0]),
                  spec.configuration.get("theta2", DEFAULT_CONFIGURATION[1]))
     data = frequencies(spec, args.count, theta, args.basis, args.mu)
+    if not data["frequencies_hz"]:
+        raise FlexsimError(f"{args.model}: the model has no nonzero natural frequency that can be resolved in double "
+                           "precision; check the parameters (docs/model_files.md, Bounds)")
     if args.json:
         print_json(data)
         return 0

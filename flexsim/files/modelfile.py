@@ -40,6 +40,43 @@ PHYSICAL_RANGES = {
 }
 
 
+def _link_frequency(EI: float, mass_per_length: float, length: float) -> float:
+    """sqrt(EI / (ρ ℓ⁴)) [rad/s]: the scale of a uniform link's bending frequencies (Meirovitch 1967, ch. 5)."""
+    return math.sqrt(EI / (mass_per_length * length**4))
+
+
+#: dimensionless groups and scales of each arm that keep its matrices and its exact roots well conditioned:
+#: (name, function of the parameters, (lo, hi)). The inertia ratio ε = I_h/(ρ ℓ³) of Liu (2016, eq. 20) is
+#: 3.4e-2 for the apparatus; the bracketing of the exact roots (flexsim.exact.roots) needs it far from 0 and
+#: infinity, and a frequency scale outside [1e-3, 1e7] rad/s makes the FE spectrum leave double precision.
+CONDITIONING = {
+    "constrained_single_link": (
+        ("inertia ratio I_h/(ρ ℓ³) (Liu 2016, eq. 20)",
+         lambda p: p["hub.inertia"] / (p["link.mass_per_length"] * p["link.length"] ** 3), (1e-6, 1e6)),
+        ("frequency scale sqrt(EI/(ρ ℓ⁴)) [rad/s]",
+         lambda p: _link_frequency(p["link.EI"], p["link.mass_per_length"], p["link.length"]), (1e-3, 1e7)),
+    ),
+    "two_link": tuple(
+        (f"frequency scale sqrt(EI ℓ/(m ℓ⁴)) of link {n} [rad/s]",
+         (lambda p, n=n: _link_frequency(p[f"link{n}.EI"], p[f"link{n}.mass"] / p[f"link{n}.length"],
+                                         p[f"link{n}.length"])), (1e-3, 1e7))
+        for n in (1, 2)
+    ),
+}
+
+
+def check_conditioning(arm: str, params: dict, where: str) -> None:
+    """Refuse parameters that are each in range but together ill-conditioned (:data:`CONDITIONING`)."""
+    for name, group, (lo, hi) in CONDITIONING.get(arm, ()):
+        try:
+            value = group(params)
+        except (KeyError, ZeroDivisionError, OverflowError, ValueError):
+            continue
+        if not lo <= value <= hi:
+            raise ModelFileError(located(where, None, f"the {name} is {value:.3g}, outside [{lo:g}, {hi:g}]: the "
+                                         "parameters together are ill-conditioned (docs/model_files.md, Bounds)"))
+
+
 def check_parameter(p: Parameter, value: object) -> str | None:
     """The fault of an arm parameter's value (declaration, then :data:`PHYSICAL_RANGES`), or None."""
     fault = p.check(value)
@@ -115,6 +152,7 @@ class ModelSpec:
                     located(where, key, f"unknown parameter{did_you_mean(key, list(declared) + ['mesh.elements'])}; "
                             f"known: {', '.join(sorted(declared))}, mesh.elements")
                 )
+        check_conditioning(self.arm, params, where)
         return replace(self, params=params, elements=elements)
 
 
@@ -187,6 +225,7 @@ def parse(data: dict, path: str | None = None, text: str = "") -> ModelSpec:
     for i, effect in enumerate(effects):
         if "name" not in effect:
             raise ModelFileError(located(where, f"effects[{i}]", "missing 'name' of the effect"))
+    check_conditioning(arm, params, where)
     configuration = _check_configuration(data.get("configuration", {}), arm, where)
     name = data.get("name") or (Path(path).stem if path else "model")
     return ModelSpec(
