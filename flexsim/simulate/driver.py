@@ -115,8 +115,9 @@ def simulate(
     r = input_function(model, signals)
     wall0 = _time.perf_counter()
     solver = cls(model, dt, r, q0=q0, v0=v0, z0=z0, **dict(options or {}))
-    result = solver.run(t_end, output_every=output_every, channels=channels, keep_states=keep_states,
-                        progress=progress)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflowing state is detected and named below
+        result = solver.run(t_end, output_every=output_every, channels=channels, keep_states=keep_states,
+                            progress=progress)
     wall = _time.perf_counter() - wall0
     stop_at_nonfinite(result)
     if keep_states:

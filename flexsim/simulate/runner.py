@@ -219,6 +219,7 @@ def run(sc: scenario_mod.Scenario, progress=None) -> Result:
         raise
     except FlexsimError as exc:  # integrator options, an unstable loop or step: name the scenario and its [solver]
         text = str(exc)
-        raise ScenarioError(text if text.startswith(str(where)) else located(where, "solver", text)) from None
+        blame = f"{where}: --set" if any(k.startswith("solver.") for k in sc.overrides) else where
+        raise ScenarioError(text if text.startswith(str(where)) else located(blame, "solver", text)) from None
     result.metadata["wall_time"] = _time.perf_counter() - wall0
     return result
