@@ -145,3 +145,58 @@ def test_every_shipped_scenario_runs_shortened(tmp_path, path):
     code = main(["run", str(path), "-o", str(out), "--quiet", "--set", f"solver.t_end={t_end!r}"])
     assert code == 0
     assert archive.load(out).completed
+
+
+# --------------------------------------------------------------------------- output paths, locks, leftovers
+
+
+def test_second_writer_to_one_path_fails_while_the_first_holds_the_lock(tmp_path, capsys):
+    from flexsim.files.output import OutputLock, lock_path
+
+    out = tmp_path / "run.h5"
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        lock_path(out).write_text(str(sleeper.pid))  # a live process holds the lock
+        code = main(["run", str(write_scenario(tmp_path)), "-o", str(out), "--quiet"])
+        err = capsys.readouterr().err
+        assert code == 2 and f"pid {sleeper.pid}" in err and len(err.strip().splitlines()) == 1
+        assert not out.exists()
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+    # its holder is dead now: the lock is taken over, and released after the run
+    assert main(["run", str(write_scenario(tmp_path)), "-o", str(out), "--quiet"]) == 0
+    assert out.exists() and not lock_path(out).exists()
+    with OutputLock(out):
+        # the lock of this very process, seen from a second process
+        second = subprocess.run([sys.executable, "-c", f"from flexsim.files.output import OutputLock; "
+                                 f"OutputLock({str(out)!r}).acquire()"], capture_output=True, text=True)
+        assert second.returncode != 0 and f"another flexsim process (pid {os.getpid()})" in second.stderr
+
+
+def test_stale_temporaries_of_dead_writers_are_removed(tmp_path):
+    out = tmp_path / "run.h5"
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f".run.h5.tmp-{dead.pid}"
+    stale.write_bytes(b"partial")
+    assert main(["run", str(write_scenario(tmp_path)), "-o", str(out), "--quiet"]) == 0
+    assert not stale.exists() and archive.load(out).success
+
+
+def test_non_archive_replaced_only_with_force(tmp_path, capsys):
+    out = tmp_path / "notes.h5"
+    out.write_text("my notes")
+    assert main(["run", str(write_scenario(tmp_path)), "-o", str(out), "--quiet"]) == 2
+    assert "--force" in capsys.readouterr().err and out.read_text() == "my notes"
+    assert main(["run", str(write_scenario(tmp_path)), "-o", str(out), "--quiet", "--force"]) == 0
+    assert archive.load(out).success
+
+
+def test_run_name_with_separators_is_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    path = write_scenario(tmp_path, text=SCENARIO.replace('name = "t"', 'name = "../../x"').format(
+        model=(REPO / "models" / "liu2016.toml").as_posix()))
+    assert main(["run", str(path), "--quiet"]) == 2
+    assert "name" in capsys.readouterr().err
+    assert not (tmp_path.parent.parent / "x.h5").exists()
