@@ -200,3 +200,13 @@ def test_run_name_with_separators_is_refused(tmp_path, capsys, monkeypatch):
     assert main(["run", str(path), "--quiet"]) == 2
     assert "name" in capsys.readouterr().err
     assert not (tmp_path.parent.parent / "x.h5").exists()
+
+
+def test_loaded_plugin_files_are_named(tmp_path, capsys):
+    plugin = tmp_path / "noop_controllers.py"
+    plugin.write_text("X = 1\n")  # registers nothing; importing it still runs it
+    path = write_scenario(tmp_path, text=SCENARIO.format(model=(REPO / "models" / "liu2016.toml").as_posix())
+                          + f'[controller]\nfile = "{plugin.as_posix()}"\nname = "hub_pd"\nkp = 1.0\nkd = 0.1\n')
+    main(["run", str(path), "-o", str(tmp_path / "r.h5"), "--quiet"])
+    err = capsys.readouterr().err
+    assert f"loaded controller file {plugin}" in err and "its code ran" in err

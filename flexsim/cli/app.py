@@ -40,6 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``flexsim`` console script; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    already_loaded = len(LOADED_FILES)
     try:
         return int(args.func(args) or 0)
     except FlexsimError as exc:
@@ -56,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     finally:
-        for kind, path, names in LOADED_FILES:  # loading a plugin file ran its code: say so
+        for kind, path, names in LOADED_FILES[already_loaded:]:  # loading a plugin file ran its code: say so
             print(f"flexsim: loaded {kind} file {path} (its code ran): {', '.join(names) or 'nothing registered'}",
                   file=sys.stderr)
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import errno
 import os
+import tempfile
 from pathlib import Path
 
 import h5py
@@ -93,6 +94,13 @@ def check_output(path: str | os.PathLike, kind: str = "archive", force: bool = F
         raise FlexsimError(located(where, None, f"directory {str(parent)!r} does not exist; create it first"))
     if not os.access(parent, os.W_OK | os.X_OK):
         raise FlexsimError(located(where, None, f"directory {str(parent)!r} is not writable; choose another path"))
+    try:  # the real test (a read-only file system, a full disk, rights that os.access does not see)
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.probe-", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise FlexsimError(located(where, None, f"cannot write in directory {str(parent)!r} ({exc.strerror}); "
+                                   "choose another path")) from None
     if path.exists():
         if not path.is_file():
             raise FlexsimError(located(where, None, "exists and is not a regular file; choose another path"))
