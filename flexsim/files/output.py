@@ -104,7 +104,7 @@ def check_output(path: str | os.PathLike, kind: str = "archive", force: bool = F
     if path.exists():
         if not path.is_file():
             raise FlexsimError(located(where, None, "exists and is not a regular file; choose another path"))
-        if not os.access(path, os.W_OK):
+        if not os.access(path, os.W_OK) or not path.stat().st_mode & 0o222:  # mode bits: root passes os.access
             raise FlexsimError(located(where, None, "exists and is read-only; choose another path or make it writable"))
         if kind == "archive" and not force and not is_flexsim_archive(path):
             raise FlexsimError(located(where, None, "exists and is not a flexsim archive; refusing to replace it "

@@ -24,7 +24,7 @@ from flexsim import __version__
 from flexsim.backends import exudyn as exudyn_backend
 from flexsim.controllers import close, resolve_controller
 from flexsim.controllers.base import Controller
-from flexsim.errors import FlexsimError, ScenarioError, did_you_mean, located
+from flexsim.errors import FlexsimError, PluginError, ScenarioError, did_you_mean, located
 from flexsim.files import modelfile, scenario as scenario_mod
 from flexsim.model.arms import ARMS
 from flexsim.model.form import Model
@@ -212,14 +212,17 @@ def run(sc: scenario_mod.Scenario, progress=None) -> Result:
     """Simulate a scenario and return its Result, provenance in ``metadata``."""
     wall0 = _time.perf_counter()
     where = sc.path or sc.name
-    rs = resolve(sc)
     try:
-        result = execute(rs, progress=progress)
+        result = execute(resolve(sc), progress=progress)
     except ScenarioError:
         raise
     except FlexsimError as exc:  # integrator options, an unstable loop or step: name the scenario and its [solver]
         text = str(exc)
+        if text.startswith(str(where)):
+            raise ScenarioError(text) from None
+        if isinstance(exc, PluginError):  # a plugin (controller, effect, signal) and its file name themselves
+            raise ScenarioError(located(where, None, text)) from None
         blame = f"{where}: --set" if any(k.startswith("solver.") for k in sc.overrides) else where
-        raise ScenarioError(text if text.startswith(str(where)) else located(blame, "solver", text)) from None
+        raise ScenarioError(located(blame, "solver", text)) from None
     result.metadata["wall_time"] = _time.perf_counter() - wall0
     return result
