@@ -6,6 +6,8 @@ from flexsim.files import modelfile
 from flexsim.cli.app import main
 from flexsim.errors import ModelFileError
 
+from conftest import MODELS
+
 GOOD = """
 arm = "constrained_single_link"
 [link]
@@ -68,3 +70,17 @@ def test_overrides_are_validated(liu_model_path):
         spec.with_overrides({"link.EJ": 3.0})
     with pytest.raises(ModelFileError, match="must be > 0"):
         spec.with_overrides({"hub.inertia": -1})
+
+
+@pytest.mark.parametrize("overrides,fault", [
+    ({"link.mass_per_length": 1e6, "hub.inertia": 1e-12}, "inertia ratio"),
+    ({"link.EI": 1e12, "link.mass_per_length": 1e-6, "link.length": 1e-3}, "inertia ratio"),
+    ({"link.EI": 1e-9, "link.mass_per_length": 1e3, "link.length": 1.0}, "frequency scale"),
+    ({"link.EI": 1e300}, "physical range"),
+    ({"mesh.elements": 100000}, "GiB"),
+])
+def test_parameters_each_or_together_out_of_bounds(overrides, fault):
+    """Each parameter in its physical range, and the arm's dimensionless groups in theirs (docs/model_files.md)."""
+    spec = modelfile.load(MODELS / "liu2016.toml")
+    with pytest.raises(ModelFileError, match=fault):
+        spec.with_overrides(overrides)
