@@ -217,12 +217,13 @@ def run(sc: scenario_mod.Scenario, progress=None) -> Result:
     except ScenarioError:
         raise
     except FlexsimError as exc:  # integrator options, an unstable loop or step: name the scenario and its [solver]
+        # the same kind of error (callers catch IntegrationError, PluginError), now naming the scenario file
         text = str(exc)
         if text.startswith(str(where)):
-            raise ScenarioError(text) from None
+            raise
         if isinstance(exc, PluginError):  # a plugin (controller, effect, signal) and its file name themselves
-            raise ScenarioError(located(where, None, text)) from None
+            raise PluginError(located(where, None, text)) from None
         blame = f"{where}: --set" if any(k.startswith("solver.") for k in sc.overrides) else where
-        raise ScenarioError(located(blame, "solver", text)) from None
+        raise type(exc)(located(blame, "solver", text)) from None
     result.metadata["wall_time"] = _time.perf_counter() - wall0
     return result
