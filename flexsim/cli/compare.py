@@ -9,6 +9,8 @@ from pathlib import Path
 from flexsim.cli.common import print_json
 from flexsim.errors import FlexsimError
 from flexsim.files import history, measurement, modelfile
+from flexsim.files.measurement.data import check_comparable
+from flexsim.files.output import check_output_directory
 from flexsim.model.effects import load_user_effects
 
 
@@ -49,6 +51,8 @@ class Progress:
 
 def load_inputs(args):
     """Model spec and measurement of the command line (user effect files loaded first)."""
+    if getattr(args, "output", None):
+        check_output_directory(args.output)  # before the work, not after it
     for file in args.effects:
         load_user_effects(file)
     spec = modelfile.load(args.model)
@@ -57,6 +61,7 @@ def load_inputs(args):
             raise FlexsimError(f"--elements must be >= 1; got {args.elements}")
         spec = spec.with_overrides({"mesh.elements": args.elements})
     meas = measurement.read(args.measurement)
+    check_comparable(meas, str(args.measurement))
     return spec, meas
 
 
