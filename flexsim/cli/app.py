@@ -5,24 +5,77 @@ exits with code 2; a failed run exits with 1.
 
 The sub-commands are one module each (:data:`COMMANDS`); each has
 ``add_parser(subparsers)``, which registers the command and sets
-``func(args) -> int``.
+``func(args) -> int``. So that ``flexsim --help`` answers at once, only the
+module of the command being run is imported (it imports what it needs: NumPy,
+SciPy, the arms, matplotlib, exudyn); the others appear in the command list by
+their one-line help (:data:`SUMMARIES`), without being imported.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
+from types import ModuleType
 
 from flexsim import __version__
-from flexsim.cli import compare, converge, diagnose, export, info, listing, modes, plot, poles, run, sweep
 from flexsim.errors import FlexsimError
 
-#: The sub-commands, in the order ``flexsim --help`` lists them.
-COMMANDS = [modes, converge, run, plot, info, export, poles, sweep, compare, diagnose, listing]
+#: The sub-commands, in the order ``flexsim --help`` lists them: module names (or modules).
+COMMANDS: list[str | ModuleType] = [
+    "flexsim.cli.modes", "flexsim.cli.converge", "flexsim.cli.run", "flexsim.cli.plot", "flexsim.cli.info",
+    "flexsim.cli.export", "flexsim.cli.poles", "flexsim.cli.sweep", "flexsim.cli.compare",
+    "flexsim.cli.diagnose", "flexsim.cli.listing",
+]
+
+#: Command name and one-line help of each module, shown by ``flexsim --help`` without importing it
+#: (``tests/test_cli_startup.py`` checks that they match the modules' own ``add_parser``).
+SUMMARIES: dict[str, tuple[str, str]] = {
+    "flexsim.cli.modes": ("modes", "natural frequencies [Hz] of a model, beside the exact ones where known"),
+    "flexsim.cli.converge": ("converge", "refinement study (mesh and step) against the exact solution"),
+    "flexsim.cli.run": ("run", "run a scenario file and write its HDF5 archive"),
+    "flexsim.cli.plot": ("plot", "figure of archived runs, measurements or a sweep (.png, .pdf, .svg)"),
+    "flexsim.cli.info": ("info", "provenance and content of a result archive"),
+    "flexsim.cli.export": ("export", "write an archived run as a measurement file (.h5 or .csv)"),
+    "flexsim.cli.poles": ("poles", "closed-loop poles [rad/s] of a scenario's linear loop, beside the exact ones"),
+    "flexsim.cli.sweep": ("sweep", "sweep model or scenario parameters over a range; one archive and a figure"),
+    "flexsim.cli.compare": ("compare", "replay a measurement's inputs through a model; error per channel, "
+                                       "where in time and frequency it fails"),
+    "flexsim.cli.diagnose": ("diagnose", "fit every candidate effect, judge it on held-out data, "
+                                         "rank them; --apply writes the model with the winner"),
+    "flexsim.cli.listing": ("list", "list registered controllers, effects, integrators or arm kinds"),
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _module_name(entry: str | ModuleType) -> str:
+    return entry if isinstance(entry, str) else entry.__name__
+
+
+def _commands() -> list[str | ModuleType]:
+    """:data:`COMMANDS` without repeats (a module given both by name and as a module counts once)."""
+    seen: dict[str, str | ModuleType] = {}
+    for entry in COMMANDS:
+        seen.setdefault(_module_name(entry), entry)
+    return list(seen.values())
+
+
+def _requested(argv: list[str]) -> str | None:
+    """The command word of ``argv`` (its first argument that is not an option), or None."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def build_parser(command: str | None = None, load_all: bool = False) -> argparse.ArgumentParser:
+    """The parser; the modules of ``command`` (and of commands without a summary) are imported, the others not.
+
+    Parameters
+    ----------
+    command
+        Command word about to be run; its module is imported and its full
+        arguments declared.
+    load_all
+        Import every command module and declare every command in full.
+    """
     parser = argparse.ArgumentParser(
         prog="flexsim",
         description="Simulate flexible robot arms, check them against exact solutions, hold them against measurements.",
@@ -30,14 +83,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"flexsim {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in COMMANDS:
-        module.add_parser(sub)
+    for entry in _commands():
+        name = _module_name(entry)
+        summary = SUMMARIES.get(name)
+        if load_all or summary is None or summary[0] == command or not isinstance(entry, str):
+            module = importlib.import_module(entry) if isinstance(entry, str) else entry
+            module.add_parser(sub)
+        else:
+            sub.add_parser(summary[0], help=summary[1])
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``flexsim`` console script; returns the exit code."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_requested(argv))
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)

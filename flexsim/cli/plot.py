@@ -9,7 +9,7 @@ from flexsim.files import archive
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("plot", help="standard figure of archived runs (several are overlaid), as PNG")
+    p = sub.add_parser("plot", help="figure of archived runs, measurements or a sweep (.png, .pdf, .svg)")
     p.add_argument("archives", nargs="+", metavar="ARCHIVE", help="result archive (HDF5), e.g. results/step.h5")
     p.add_argument("-o", "--output", metavar="FILE.png",
                    help="PNG file to write (default: the first archive with suffix .png)")

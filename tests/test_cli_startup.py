@@ -1,0 +1,50 @@
+"""``flexsim --help`` starts without the heavy dependencies; the command list matches the command modules."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import subprocess
+import sys
+
+import pytest
+
+from flexsim.cli import app
+
+#: Packages that take seconds to import under load; ``--help`` needs none of them.
+HEAVY = ("numpy", "scipy", "matplotlib", "h5py", "exudyn")
+
+
+def test_help_imports_no_heavy_dependency():
+    code = (
+        "import sys\n"
+        "from flexsim.cli.app import main\n"
+        "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+        f"print('loaded:', ','.join(m for m in {HEAVY!r} if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    for name, _ in app.SUMMARIES.values():  # every command is listed
+        assert f"    {name} " in out
+    assert out.strip().splitlines()[-1] == "loaded:", f"flexsim --help imported {out.strip().splitlines()[-1]}"
+
+
+@pytest.mark.parametrize("module_name", list(app.SUMMARIES))
+def test_summary_matches_the_command_module(module_name):
+    """The one-line help shown without importing a command is the one its module declares."""
+    parser = argparse.ArgumentParser(prog="flexsim")
+    sub = parser.add_subparsers(dest="command")
+    importlib.import_module(module_name).add_parser(sub)
+    (action,) = [a for a in sub._choices_actions]
+    name, summary = app.SUMMARIES[module_name]
+    assert (action.dest, action.help) == (name, summary)
+
+
+def test_every_command_has_a_summary():
+    assert [app._module_name(m) for m in app.COMMANDS] == list(app.SUMMARIES)
+
+
+def test_a_command_given_as_module_replaces_its_name(monkeypatch, capsys):
+    from flexsim.cli import listing
+    monkeypatch.setattr(app, "COMMANDS", [*app.COMMANDS, listing])
+    assert app.main(["list", "integrators"]) == 0
+    assert "newmark" in capsys.readouterr().out
