@@ -73,19 +73,117 @@ def test_constrained_single_link_has_the_panels_of_liu_fig5(tmp_path):
     assert force.get_shared_x_axes().joined(force, torque)
     # λ, λ_d and f side by side, told apart by line style
     assert [line.get_linestyle() for line in force.get_lines()] == ["-", "--", ":"]
-    assert [t.get_text() for t in force.get_legend().get_texts()] == [r"$\lambda$", r"$\lambda_d$", r"$f$"]
+    # one legend: the run by colour, then the three roles by line style, each named
+    assert force.get_legend() is None
+    assert legend_labels(fig) == ["run", r"$\lambda$  contact force", r"$\lambda_d$  desired contact force",
+                                  r"$f$  virtual contact force"]
+    (legend,) = fig.legends
+    assert [h.get_linestyle() for h in legend.legend_handles[1:]] == ["-", "--", ":"]
 
 
-def test_two_link_layout(tmp_path):
-    fig = plotting.figure([archive.load(write(tmp_path, "two_link", "run"))])
-    assert [ax.get_ylabel() for ax in fig.axes] == ["joint angle [rad]", "end effector [m]", "joint torque [N m]"]
-    assert all(len(ax.get_lines()) == 2 for ax in fig.axes)
+def two_link_result(name: str, offset=(3e-3, 4e-3), reference: bool = True) -> Result:
+    """A slew whose tip runs `offset` [m] beside a circular desired path (|offset| = 5 mm by default)."""
+    time = np.linspace(0.0, 2.0, 101)
+    angle = 0.5 * np.pi * time / 2.0
+    ref = np.column_stack([np.cos(angle), np.sin(angle)])
+    channels = {"joint_angle_1": angle, "joint_angle_2": angle, "joint_rate_1": np.full_like(time, np.pi / 4),
+                "tip_x": ref[:, 0] + offset[0], "tip_y": ref[:, 1] + offset[1],
+                "joint_torque_1": 0 * time, "joint_torque_2": 0 * time}
+    if reference:
+        channels.update(tip_x_reference=ref[:, 0], tip_y_reference=ref[:, 1])
+    return Result(time=time, channels=channels, metadata={"name": name, "arm": "two_link"},
+                  params={"link1.length": 0.5, "link2.length": 0.5, "link1.mass": 0.1, "link2.mass": 0.1})
+
+
+def test_two_link_layout_is_damaren_fig7(tmp_path):
+    """Tip error against time, tip path in the plane against the desired one, joint rates."""
+    path = archive.write(two_link_result("slew"), tmp_path / "slew.h5")
+    fig = plotting.figure([archive.load(path)])
+    error, tip_path, rates = fig.axes
+    assert error.get_ylabel() == r"tip error $|\rho - \rho_d|$ [m]"
+    assert (tip_path.get_xlabel(), tip_path.get_ylabel()) == ("tip x [m]", "tip y [m]")
+    assert rates.get_ylabel() == "joint rate [rad/s]"
+    assert rates.get_xlabel() == "time $t$ [s]" and error.get_shared_x_axes().joined(error, rates)
+    # the plotted error is |ρ − ρ_d| = |(3, 4)| mm = 5 mm at every sample (to rounding)
+    (line,) = error.get_lines()
+    np.testing.assert_allclose(line.get_ydata(), 5e-3, rtol=1e-12)
+    assert "final: 5 mm" in [t.get_text() for t in error.texts]
+    # tip and desired path, solid and dashed
+    assert [ln.get_linestyle() for ln in tip_path.get_lines()] == ["-", "--"]
+    # θ1' recorded; θ2' differentiated from θ2 (and the figure says so): π/4 rad/s both
+    assert len(rates.get_lines()) == 2
+    np.testing.assert_allclose(rates.get_lines()[1].get_ydata(), np.pi / 4, rtol=1e-9)
+    assert "differentiated" in rates.get_title()
+
+
+def test_desired_path_rebuilt_from_damaren_trajectory():
+    """Without reference channels ρ_d = F(θ_n(t), 0): (ℓ1 + ℓ2, 0) at t = 0 and (−ℓ2, ℓ1) once θ_n = π/2."""
+    from flexsim.plots import tracking
+
+    time = np.array([0.0, 1.0, 5.0, 6.0])
+    params = {"link1.length": 0.5, "link2.length": 0.4, "link1.mass": 0.1, "link2.mass": 0.1}
+    controller = {"name": "mu_tip_pd", "parameters": {"theta_d": np.pi / 2, "duration": 5.0}}
+    desired, source = tracking.desired_tip_path(time, {}, params, controller)
+    np.testing.assert_allclose(desired[[0, 2, 3]], [[0.9, 0.0], [-0.4, 0.5], [-0.4, 0.5]], atol=1e-15)
+    assert source.startswith("rigid path")
+    assert tracking.desired_tip_path(time, {}, params, {"name": "pd"}) is None
+
+
+def test_two_link_run_without_desired_path_says_so():
+    fig = plotting.figure([two_link_result("free", reference=False)])
+    error = fig.axes[0]
+    assert not error.get_lines()
+    assert "no desired trajectory in free" in [t.get_text() for t in error.texts]
+
+
+def test_feedforward_and_mu_tip_pd_overlaid_differ_in_tip_error():
+    fig = plotting.figure([two_link_result("ff", (0.0171, 0.0)), two_link_result("pd", (1.56e-4, 0.0))])
+    finals = [line.get_ydata()[-1] for line in fig.axes[0].get_lines()]
+    np.testing.assert_allclose(finals, [0.0171, 1.56e-4], rtol=1e-9)
+    assert legend_labels(fig)[:2] == ["ff", "pd"]
+
+
+def test_channels_choose_the_panels():
+    fig = plotting.figure([two_link_result("slew")], channels=["tip_error", "joint_angle_1+joint_angle_2"])
+    assert [ax.get_ylabel() for ax in fig.axes] == [r"tip error $|\rho - \rho_d|$ [m]",
+                                                    "joint angle 1, joint angle 2 [rad]"]
+    assert len(fig.axes[1].get_lines()) == 2
+    with pytest.raises(FlexsimError, match=r"'joint_angle_3'.*did you mean 'joint_angle_[12]'"):
+        plotting.figure([two_link_result("slew")], channels=["joint_angle_3"])
+
+
+@pytest.mark.parametrize("suffix,signature", [(".pdf", b"%PDF"), (".svg", b"<?xml")])
+def test_pdf_and_svg_are_written(tmp_path, suffix, signature):
+    a = write(tmp_path, "two_link", "a")
+    out = tmp_path / f"fig{suffix}"
+    assert command(plot, ["plot", str(a), "-o", str(out)]) == 0
+    assert out.read_bytes().startswith(signature)
+
+
+def test_measurement_beside_a_run(tmp_path, shared):
+    from flexsim.files import measurement
+
+    run = write(tmp_path, "constrained_single_link", "model")
+    out = tmp_path / "both.png"
+    assert command(plot, ["plot", str(shared / "data" / "example_damped.csv"), str(run), "-o", str(out),
+                          "--channels", "hub_angle,contact_force"]) == 0
+    assert_png(out)
+    fig = plotting.figure([measurement.read(shared / "data" / "example_damped.h5"), archive.load(run)])
+    assert legend_labels(fig)[:2] == ["measured: example_damped.h5", "model"]
+    assert [ax.get_ylabel() for ax in fig.axes][:2] == ["contact force [N]", r"hub angle $\theta$ [rad]"]
+
+
+def test_plot_names_a_scenario_file_given_instead(tmp_path):
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('name = "s"\nmodel = "m.toml"\n')
+    with pytest.raises(FlexsimError, match="is a scenario file; flexsim plot draws"):
+        command(plot, ["plot", str(scenario), "-o", str(tmp_path / "s.png")])
 
 
 def test_overlay_of_two_archives_names_each(tmp_path):
     runs = [archive.load(write(tmp_path, "constrained_single_link", n, s)) for n, s in (("nominal", 1.0), ("stiff", 0.5))]
     fig = plotting.figure(runs)
-    assert legend_labels(fig) == ["nominal", "stiff"]
+    assert legend_labels(fig)[:2] == ["nominal", "stiff"]
     assert len(fig.axes[1].get_lines()) == 2  # one hub angle line per run, in two colours
     assert len({line.get_color() for line in fig.axes[1].get_lines()}) == 2
     assert_png(plotting.plot_archives(runs, tmp_path / "both.png", title="two runs"))
@@ -107,7 +205,7 @@ def test_mixed_arms_fall_back_too(tmp_path):
 def test_plot_result_and_failed_run_label(tmp_path):
     result = make_result("constrained_single_link", "broken")
     result.success = False
-    assert legend_labels(plotting.figure([result])) == ["broken (failed)"]
+    assert legend_labels(plotting.figure([result]))[0] == "broken (failed)"
     assert_png(plotting.plot_result(result, tmp_path / "r.png"))
 
 
@@ -120,7 +218,7 @@ def test_plot_command_writes_beside_the_first_archive(tmp_path, capsys):
     assert_png(tmp_path / "x.png")
 
 
-@pytest.mark.parametrize("output,match", [("fig.pdf", "expected a .png file"), ("no/dir/fig.png", "does not exist")])
+@pytest.mark.parametrize("output,match", [("fig.jpg", "expected a .png, .pdf, .svg file"), ("no/dir/fig.png", "does not exist")])
 def test_plot_command_rejects_bad_output(tmp_path, output, match):
     a = write(tmp_path, "two_link", "a")
     with pytest.raises(FlexsimError, match=match):
