@@ -221,6 +221,17 @@ elements = 4
     assert np.all(peak > 0) and peak[1] > peak[0]  # a stiffer link presses harder early in the ramp
     png = sweep_figure.plot(state, tmp_path / "r.png")
     assert png.stat().st_size > 0
+    # the archive keeps the unit of every peak/final/RMS (the channel's unit), and the figure shows it
+    stored = sweep.load(tmp_path / "r.h5")
+    assert stored.units["contact_force.peak"] == stored.units["contact_force.rms"] == "N"
+    assert stored.units["hub_angle.final"] == "rad" and stored.units["success"] == ""
+    fig = sweep_figure.figure(stored, ["contact_force.peak", "hub_angle.final"])
+    assert [ax.get_ylabel() for ax in fig.axes] == ["contact_force.peak [N]", "hub_angle.final [rad]"]
+    assert fig.axes[-1].get_xlabel() == "link.EI"
+    # flexsim plot recognises a sweep archive and writes any of matplotlib's formats
+    assert cli.main(["plot", str(tmp_path / "r.h5"), "-o", str(tmp_path / "r.svg"),
+                     "--channels", "contact_force.rms"]) == 0
+    assert (tmp_path / "r.svg").read_bytes().startswith(b"<?xml")
 
 
 # ----------------------------------------------------------------------------- command line
@@ -237,6 +248,10 @@ def test_sweep_cli(tmp_path, capsys, with_sweep_command):
     assert f"archive: {out}" in text and out.with_suffix(".png").is_file()
     state = sweep.load(out)
     assert state.completed and state.results["J_alpha"].shape == (3, 4)
+    assert state.units["frequencies_hz"] == "Hz"
+    fig = sweep_figure.figure(state)
+    assert [ax.get_ylabel() for ax in fig.axes] == [r"$J_\alpha$ [-]", "frequency [Hz]"]
+    assert fig.axes[-1].get_xlabel() == "tip1.mass = tip2.mass, in units of link1.mass"
     assert cli.main(argv) == 0  # again: every point reused
     assert "(3 points" in capsys.readouterr().out
 

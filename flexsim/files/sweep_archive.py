@@ -7,7 +7,9 @@ Layout::
     /values           float64[n]: the swept x_i; attrs label, spacing (lin | log | list)
     /assignments/<k>  float64[n]: the value given to key k at each point (x_i · scale)
     /done             uint8[n]: 1 when the point is stored
-    /results/<q>      float64[n] or [n, m]: quantity q of each point, NaN where not done
+    /results/<q>      float64[n] or [n, m]: quantity q of each point, NaN where not done; attr unit
+                      (the channel's unit for <channel>.final/.peak/.rms, "Hz" for frequencies_hz,
+                      "" for the dimensionless J_alpha and success)
     /wall_time        float64[n]: seconds spent on each point (not part of the result)
     /errors           text[n]: why a point failed ("" when it did not)
 
@@ -40,9 +42,10 @@ FORMAT_VERSION = 1
 
 
 def axis_label(keys, per: str) -> str:
-    """Axis label of the swept values: the keys, divided by the ``per`` expression."""
+    """Axis label of the swept values x: ``"tip1.mass = tip2.mass, in units of link1.mass"`` when each key is set
+    to x · ``per``, else the keys (all set to x)."""
     keys = " = ".join(keys)
-    return f"{keys} / ({per})" if per else keys
+    return f"{keys}, in units of {per}" if per else keys
 
 
 @dataclass
@@ -65,6 +68,8 @@ class SweepArchive:
         Which points are stored, shape (n,).
     results
         Quantity -> values shape (n,) or (n, m); NaN where not done.
+    units
+        Quantity -> its unit (``""`` when dimensionless or unknown).
     errors
         Why each point failed ("" if it did not), length n.
     wall_time
@@ -80,6 +85,7 @@ class SweepArchive:
     assignments: dict[str, np.ndarray]
     done: np.ndarray
     results: dict[str, np.ndarray] = field(default_factory=dict)
+    units: dict[str, str] = field(default_factory=dict)
     errors: list[str] = field(default_factory=list)
     wall_time: np.ndarray | None = None
     metadata: dict = field(default_factory=dict)
@@ -103,6 +109,7 @@ class SweepArchive:
             if name not in self.results:
                 self.results[name] = np.full((n,) + value.shape, np.nan)
             self.results[name][i] = value
+        self.units.update(point.get("units", {}))
         self.errors[i] = point["error"]
         self.wall_time[i] = point["wall_time"]
         self.done[i] = True
@@ -142,7 +149,8 @@ def write(state: SweepArchive) -> Path:
             f.create_dataset("done", data=state.done.astype(np.uint8), track_times=False)
             g = f.create_group("results", track_order=True)
             for name, values in state.results.items():
-                g.create_dataset(name, data=values, dtype=np.float64, track_times=False)
+                d = g.create_dataset(name, data=values, dtype=np.float64, track_times=False)
+                d.attrs["unit"] = state.units.get(name, "")
             f.create_dataset("wall_time", data=state.wall_time, dtype=np.float64, track_times=False)
             f.create_dataset("errors", data=np.array(state.errors, dtype=object), dtype=h5py.string_dtype(),
                              track_times=False)
@@ -179,7 +187,8 @@ def load(path: str | os.PathLike) -> SweepArchive:
             return SweepArchive(
                 path=path, spec=spec, spec_hash=str(meta.pop("spec_hash")), values=f["values"][()],
                 assignments={k: d[()] for k, d in f["assignments"].items()}, done=f["done"][()].astype(bool),
-                results={k: d[()] for k, d in f["results"].items()}, errors=errors, wall_time=f["wall_time"][()],
+                results={k: d[()] for k, d in f["results"].items()},
+                units={k: str(d.attrs.get("unit", "")) for k, d in f["results"].items()}, errors=errors, wall_time=f["wall_time"][()],
                 metadata=meta,
             )
     except OSError as exc:

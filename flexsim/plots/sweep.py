@@ -11,6 +11,7 @@ from matplotlib.figure import Figure
 
 from flexsim.errors import SweepError
 from flexsim.files.sweep_archive import SweepArchive, axis_label
+from flexsim.plots.runs import save
 
 __all__ = ["default_quantities", "figure", "plot"]
 
@@ -45,7 +46,10 @@ def figure(state: SweepArchive, quantities: list[str] | None = None):
         positive = y[np.isfinite(y)]
         if q == "J_alpha" and positive.size and np.all(positive > 0):
             ax.set_yscale("log")
-        ax.set_ylabel({"J_alpha": r"$J_\alpha$", "frequencies_hz": "frequency [Hz]"}.get(q, q))
+        # archives written before units were stored: the modal quantities' units are known
+        unit = state.units.get(q) or {"frequencies_hz": "Hz", "J_alpha": "-"}.get(q, "")
+        name = {"J_alpha": r"$J_\alpha$", "frequencies_hz": "frequency"}.get(q, q)
+        ax.set_ylabel(f"{name} [{unit}]" if unit else name)
         ax.grid(True, which="both", alpha=0.3)
         if y.shape[1] > 1:
             ax.legend(fontsize="small")
@@ -57,7 +61,5 @@ def figure(state: SweepArchive, quantities: list[str] | None = None):
 
 
 def plot(state: SweepArchive, path: str | os.PathLike, quantities: list[str] | None = None) -> Path:
-    """Write :func:`figure` of a sweep as a PNG file."""
-    path = Path(path)
-    figure(state, quantities).savefig(path, format="png", dpi=120)
-    return path
+    """Write :func:`figure` of a sweep as PNG, PDF or SVG (by the suffix of `path`)."""
+    return save(figure(state, quantities), path)

@@ -68,15 +68,22 @@ def _modes_point(spec, config, task) -> dict[str, np.ndarray]:
     return {"frequencies_hz": f}
 
 
-def _run_point(sc) -> dict[str, np.ndarray]:
+#: Units of the quantities of a modal sweep.
+MODE_UNITS = {"frequencies_hz": "Hz", "J_alpha": ""}
+
+
+def _run_point(sc) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     result = runner.run(sc)
     out: dict[str, np.ndarray] = {"success": np.array(float(result.success))}
+    units = {"success": ""}
     for name, values in result.channels.items():
+        unit = result.units.get(name, "")
+        units.update({f"{name}.final": unit, f"{name}.peak": unit, f"{name}.rms": unit})
         values = np.asarray(values, dtype=float)
         out[f"{name}.final"] = np.array(values[-1] if values.size else np.nan)
         out[f"{name}.peak"] = np.array(np.abs(values).max() if values.size else np.nan)
         out[f"{name}.rms"] = np.array(np.sqrt(np.mean(values**2)) if values.size else np.nan)
-    return out
+    return out, units
 
 
 def evaluate_point(task: dict) -> dict:
@@ -85,15 +92,19 @@ def evaluate_point(task: dict) -> dict:
     Returns
     -------
     dict
-        ``index``, ``results`` (quantity -> array), ``error`` ("" or why it failed)
-        and ``wall_time`` [s].
+        ``index``, ``results`` (quantity -> array), ``units`` (quantity -> unit),
+        ``error`` ("" or why it failed) and ``wall_time`` [s].
     """
     t0 = time.perf_counter()
     try:
         prepared, config = prepare(task)
-        results = _modes_point(prepared, config, task) if task["kind"] == "modes" else _run_point(prepared)
+        if task["kind"] == "modes":
+            results = _modes_point(prepared, config, task)
+            units = {k: MODE_UNITS.get(k, "") for k in results}
+        else:
+            results, units = _run_point(prepared)
         error = ""
     except Exception as exc:  # a failed point is recorded, the sweep goes on
-        results, error = {}, f"{type(exc).__name__}: {exc}"
+        results, units, error = {}, {}, f"{type(exc).__name__}: {exc}"
     return {"index": task["index"], "results": {k: np.asarray(v, dtype=float) for k, v in results.items()},
-            "error": error, "wall_time": time.perf_counter() - t0}
+            "units": units, "error": error, "wall_time": time.perf_counter() - t0}
