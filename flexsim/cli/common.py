@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import sys
+import time
 import tomllib
 
 import numpy as np
@@ -37,3 +39,60 @@ def _to_builtin(obj):
     if isinstance(obj, (np.floating, np.integer)):
         return obj.item()
     raise TypeError(f"not JSON serializable: {type(obj).__name__}")
+
+
+class Progress:
+    """Progress of a long computation on stderr: percent done, simulated time, wall time and time left.
+
+    On a terminal one line is rewritten in place; in a log (stderr not a
+    terminal) a line is printed when the progress is first shown and then at
+    each quarter of the work, so a run leaves at most five lines. Nothing is shown for work done within the
+    first second. The time left is the linear estimate elapsed · (1 − f)/f
+    at the fraction f done.
+
+    Parameters
+    ----------
+    enabled
+        False shows nothing (``--quiet``).
+    stream
+        Where to write; default ``sys.stderr``.
+    """
+
+    #: fractions at which a log gets a line
+    LOG_STEPS = (0.25, 0.5, 0.75, 1.0)
+
+    def __init__(self, enabled: bool = True, stream=None) -> None:
+        self.enabled = enabled
+        self.stream = stream if stream is not None else sys.stderr
+        self.start = time.perf_counter()
+        self.shown = False
+        self.logged = 0
+
+    def line(self, fraction: float, t: float | None = None) -> str:
+        """The progress text at `fraction` done (simulated time `t` [s] if given)."""
+        elapsed = time.perf_counter() - self.start
+        text = f"  {100 * fraction:5.1f} %"
+        if t is not None:
+            text += f"  t = {t:.4g} s"
+        text += f"  ({elapsed:.1f} s wall"
+        if 0 < fraction < 1:
+            text += f", about {elapsed * (1 - fraction) / fraction:.0f} s left"
+        return text + ")"
+
+    def __call__(self, fraction: float, t: float | None = None) -> None:
+        if not self.enabled or time.perf_counter() - self.start < 1.0:
+            return
+        if self.stream.isatty():
+            print(self.line(fraction, t).ljust(72), end="\r", file=self.stream, flush=True)
+            self.shown = True
+            return
+        if not self.shown or (self.logged < len(self.LOG_STEPS) and fraction >= self.LOG_STEPS[self.logged] - 1e-9):
+            self.shown = True
+            while self.logged < len(self.LOG_STEPS) and fraction >= self.LOG_STEPS[self.logged] - 1e-9:
+                self.logged += 1
+            print(self.line(fraction, t), file=self.stream, flush=True)
+
+    def close(self) -> None:
+        """End the line rewritten in place."""
+        if self.shown and self.stream.isatty():
+            print(file=self.stream)

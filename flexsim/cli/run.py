@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
-from flexsim.cli.common import parse_assignments
+from flexsim.cli.common import Progress, parse_assignments
 from flexsim.files import archive, scenario
 from flexsim.simulate import runner
 
@@ -21,27 +20,6 @@ def add_parser(sub) -> None:
                    help="override a scenario key (solver.dt=1e-4) or a model parameter (link.EI=3.0)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run)
-
-
-class Progress:
-    """Progress on stderr for runs longer than a second: percent done and simulated time."""
-
-    def __init__(self, enabled: bool = True) -> None:
-        self.enabled = enabled
-        self.start = time.perf_counter()
-        self.shown = False
-
-    def __call__(self, fraction: float, t: float) -> None:
-        if not self.enabled or time.perf_counter() - self.start < 1.0:
-            return
-        end = "\r" if sys.stderr.isatty() else "\n"
-        print(f"  {100 * fraction:5.1f} %  t = {t:.4g} s  ({time.perf_counter() - self.start:.1f} s wall)", end=end,
-              file=sys.stderr, flush=True)
-        self.shown = True
-
-    def close(self) -> None:
-        if self.shown and sys.stderr.isatty():
-            print(file=sys.stderr)
 
 
 def summary(result) -> str:
