@@ -13,6 +13,9 @@ from flexsim.registry import REQUIRED, Parameter, Registry
 EFFECTS = Registry("effect", base=Effect)
 #: resolved path -> keys, of the user files loaded (the registry's own record)
 _LOADED_FILES = EFFECTS._files
+#: the kinds of an effect option: ``"number"`` (a float, in the option's unit) or ``"text"`` (a string, e.g. a
+#: channel name); a model file's value is converted (number) or kept (text) by the kind
+OPTION_KINDS = ("number", "text")
 
 
 def _declaration(row, kind: str) -> Parameter:
@@ -35,7 +38,9 @@ def register_effect(cls: type) -> type:
     ------
     PluginError
         The class has no ``name``, is not an :class:`Effect`, a parameter lacks
-        unit, bounds or doc, or another class is registered under the name.
+        unit, bounds or doc, an option's ``kind`` is not one of
+        :data:`OPTION_KINDS` (``"number"``, ``"text"``) or an option lacks a
+        doc, or another class is registered under the name.
         Parameters and options given as plain tuples ``(name, unit, default,
         (lo, hi), doc)`` and ``(name, unit, default, doc)`` are converted to
         :class:`flexsim.registry.Parameter`.
@@ -43,12 +48,21 @@ def register_effect(cls: type) -> type:
     if not isinstance(cls, type) or not issubclass(cls, Effect):
         raise PluginError(f"effect {cls!r} must be a subclass of flexsim.model.effects.Effect")
     name = getattr(cls, "name", "")
+    for o in cls.options:  # before conversion, so a tuple's wrong kind gets this message, not Parameter's
+        kind = o.kind if isinstance(o, Parameter) else (tuple(o)[4] if len(tuple(o)) > 4 else "number")
+        if kind not in OPTION_KINDS:
+            label = o.name if isinstance(o, Parameter) else tuple(o)[0]
+            raise PluginError(f"effect {name!r}: option {label!r} has kind {kind!r}; an option's kind must be one "
+                              f"of {', '.join(map(repr, OPTION_KINDS))}")
     try:
         cls.parameters = tuple(_declaration(p, "parameter") for p in cls.parameters)
         cls.options = tuple(_declaration(o, "option") for o in cls.options)
     except (TypeError, ValueError) as exc:
         raise PluginError(f"effect {name!r}: parameters must be (name, unit, default, (lo, hi), doc) and options "
                           f"(name, unit, default, doc); {exc}") from None
+    for o in cls.options:
+        if not o.doc:
+            raise PluginError(f"effect {name!r}: option {o.name!r} needs a doc")
     for p in cls.parameters:
         if not p.doc or p.unit is None:
             raise PluginError(f"effect {name!r}: parameter {p.name!r} needs a unit and a doc")
