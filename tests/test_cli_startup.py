@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import json
 import importlib
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -48,3 +50,28 @@ def test_a_command_given_as_module_replaces_its_name(monkeypatch, capsys):
     monkeypatch.setattr(app, "COMMANDS", [*app.COMMANDS, listing])
     assert app.main(["list", "integrators"]) == 0
     assert "newmark" in capsys.readouterr().out
+
+
+def test_list_loads_a_user_effect_file_and_prints_options(capsys):
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    assert app.main(["list", "effects", "--effects", str(examples / "user_effect.py")]) == 0
+    out = capsys.readouterr().out
+    assert "hub_torsional_spring: A linear torsional spring" in out
+    # options are listed, with their kind
+    assert "    option channel [] (required; text): the channel the gain applies to" in out
+    assert "    option smoothing [rad/s] (default 0.0001)" in out
+
+
+def test_list_json_controllers_file_signals_and_backends(capsys):
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    assert app.main(["list", "controllers", "--controllers", str(examples / "my_controllers.py"), "--json"]) == 0
+    entries = {e["name"]: e for e in json.loads(capsys.readouterr().out)}
+    assert entries["hub_pid"]["references"] == ["hub_angle_reference"]
+    # a summary that runs over two lines is given whole, not cut mid-sentence
+    assert entries["passive_pd"]["doc"].endswith("beam.")
+    assert app.main(["list", "signals", "--json"]) == 0
+    signals = {e["name"]: e for e in json.loads(capsys.readouterr().out)}
+    assert {"chirp", "table", "sum"} <= set(signals)
+    assert [p["name"] for p in signals["constant"]["parameters"]] == ["value"]
+    assert app.main(["list", "backends"]) == 0
+    assert capsys.readouterr().out.startswith("custom: flexsim's own")

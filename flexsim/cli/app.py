@@ -44,7 +44,7 @@ SUMMARIES: dict[str, tuple[str, str]] = {
                                        "where in time and frequency it fails"),
     "flexsim.cli.diagnose": ("diagnose", "fit every candidate effect, judge it on held-out data, "
                                          "rank them; --apply writes the model with the winner"),
-    "flexsim.cli.listing": ("list", "list registered controllers, effects, integrators or arm kinds"),
+    "flexsim.cli.listing": ("list", "list registered controllers, effects, integrators, arm kinds, input signals or backends"),
 }
 
 
