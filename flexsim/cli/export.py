@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+from flexsim.cli.common import print_json
 from flexsim.errors import FlexsimError
 from flexsim.files import archive
 from flexsim.files.export import export
@@ -21,6 +22,7 @@ def add_parser(sub) -> None:
     p.add_argument("--noise-std", action="append", metavar="CHANNEL=VALUE", default=[],
                    help="record the sensor noise standard deviation of a channel [channel unit], "
                         "e.g. contact_force=0.01; the values are not changed")
+    p.add_argument("--json", action="store_true", help="print what was written as JSON")
     p.set_defaults(func=run)
 
 
@@ -43,6 +45,10 @@ def run(args) -> int:
     source = archive.load(args.archive)
     m = export(source, args.output, parse_noise(args.noise_std))
     left_out = [name for name in source.channels if name not in m.channels]
+    if args.json:
+        print_json({"output": str(args.output), "channels": list(m.channels), "samples": int(m.time.size),
+                    "left_out": left_out})
+        return 0
     print(f"wrote {args.output} ({len(m.channels)} channels, {m.time.size} samples"
           + (f"; left out, not in the measurement format: {', '.join(left_out)})" if left_out else ")"))
     return 0

@@ -7,6 +7,7 @@ import textwrap
 
 import numpy as np
 
+from flexsim.cli.common import print_json
 from flexsim.files import archive
 
 #: Metadata entries printed in their own sections (the rest under "other metadata").
@@ -18,6 +19,7 @@ _SHOWN = set(archive.BOOKKEEPING) | set(archive.ROOT_METADATA) | {
 def add_parser(sub) -> None:
     p = sub.add_parser("info", help="provenance and content of a result archive")
     p.add_argument("archive", metavar="ARCHIVE", help="result archive (HDF5), e.g. results/step.h5")
+    p.add_argument("--json", action="store_true", help="print JSON (metadata, parameters, channel summaries)")
     p.set_defaults(func=run)
 
 
@@ -104,6 +106,24 @@ def describe(run: archive.Archive) -> str:
     return "\n".join(lines)
 
 
+def as_json(run: archive.Archive) -> dict:
+    """What ``flexsim info --json`` prints: metadata, parameters and, per channel, unit, role, final and peak."""
+    channels = {}
+    for name, values in run.channels.items():
+        k = _peak(values) if values.size else None
+        channels[name] = {"unit": run.units.get(name, ""), "role": run.roles.get(name, ""),
+                          "final": float(values[-1]) if values.size else None,
+                          "peak": None if k is None else float(values[k]),
+                          "peak_time": None if k is None else float(run.time[k])}
+    return {"archive": str(run.path), "name": run.name, "arm": run.arm, "completed": run.completed,
+            "success": run.success, "message": run.message, "samples": int(run.time.size),
+            "parameters": run.params, "channels": channels, "metadata": run.metadata}
+
+
 def run(args) -> int:
-    print(describe(archive.load(args.archive, allow_incomplete=True)))
+    loaded = archive.load(args.archive, allow_incomplete=True)
+    if args.json:
+        print_json(as_json(loaded))
+        return 0
+    print(describe(loaded))
     return 0

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flexsim.cli.common import Progress, parse_assignments
+from flexsim.cli.common import Progress, parse_assignments, print_json
 from flexsim.files import archive, scenario
 from flexsim.simulate import runner
 
@@ -19,6 +19,7 @@ def add_parser(sub) -> None:
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scenario key (solver.dt=1e-4) or a model parameter (link.EI=3.0)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
 
@@ -43,6 +44,12 @@ def run(args) -> int:
     out = Path(args.output) if args.output else Path("results") / f"{sc.name}.h5"
     out.parent.mkdir(parents=True, exist_ok=True)
     archive.write(result, out, provenance={"command_line": ["flexsim", *sys.argv[1:]]})
+    if args.json:
+        print_json({"scenario": sc.name, "success": result.success, "message": result.message, "archive": str(out),
+                    "wall_time": result.metadata.get("wall_time"), "steps": result.metadata.get("stats", {}).get("steps"),
+                    "channels": {name: {"unit": result.units.get(name, ""), "final": float(v[-1]),
+                                        "peak": float(np.abs(v).max())} for name, v in result.channels.items()}})
+        return 0 if result.success else 1
     print(f"scenario {sc.name}: {result.message or 'finished'}")
     print(summary(result))
     print(f"archive: {out}")
