@@ -9,8 +9,8 @@ __all__ = ["figure"]
 
 def figure(entries: list[dict], title: str = ""):
     """Error against model version: RMS error / noise per channel (log scale), one point per version."""
-    fig = Figure(figsize=(7.5, 4.2))
-    fig.subplots_adjust(left=0.11, right=0.97, top=0.92, bottom=0.2)
+    # constrained layout makes room for the tick labels, however long the effect names
+    fig = Figure(figsize=(max(7.5, 1.3 * len(entries)), 4.6), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
     versions = [e["version"] for e in entries]
     channels = sorted({c for e in entries for c in e["errors"]})
@@ -24,7 +24,7 @@ def figure(entries: list[dict], title: str = ""):
     ax.set_xticks(versions)
     labels = []
     for e in entries:
-        names = "+".join(x["name"].replace("parameter:", "") for x in e["effects"]) or "nominal"
+        names = "\n+ ".join(x["name"].replace("parameter:", "") for x in e["effects"]) or "nominal"
         labels.append(f"{e['version']}\n{names}")
     ax.set_xticklabels(labels, fontsize=7)
     ax.legend(fontsize=8)

@@ -123,7 +123,11 @@ def spectrum_figure(ch, fs: float) -> Figure:
 
 
 def frequency_response(time: np.ndarray, u: np.ndarray, y: np.ndarray, nperseg: int | None = None):
-    """H1 estimate |Y/U| (Welch cross-spectra of the differenced signals, Hann window)."""
+    """H1 estimate Y/U, complex (Welch cross-spectra of the differenced signals, Hann window).
+
+    H1 = P_yu / P_uu (Bendat & Piersol, *Random Data*, 4th ed., 2010, sec. 9.1.2);
+    the differencing cancels between Y and U, whitening a ramp-like input.
+    """
     fs = 1.0 / float(np.median(np.diff(time)))
     du, dy = np.diff(u), np.diff(y)
     n = du.size
@@ -131,7 +135,7 @@ def frequency_response(time: np.ndarray, u: np.ndarray, y: np.ndarray, nperseg: 
     f, puu = sps.welch(du, fs=fs, nperseg=nperseg, noverlap=nperseg // 2, detrend=False)
     _, pyu = sps.csd(dy, du, fs=fs, nperseg=nperseg, noverlap=nperseg // 2, detrend=False)
     with np.errstate(divide="ignore", invalid="ignore"):
-        h = np.abs(pyu / puu)
+        h = pyu / puu
     keep = puu > 1e-3 * puu.max()
     return f[keep], h[keep]
 
@@ -139,22 +143,30 @@ def frequency_response(time: np.ndarray, u: np.ndarray, y: np.ndarray, nperseg: 
 def frf_figure(comparison, measurement) -> Figure:
     """Frequency responses of data and model, one panel per output channel."""
     names = list(comparison.channels)
-    fig = Figure(figsize=(8.5, 2.6 * len(names) + 0.6))
-    fig.subplots_adjust(left=0.12, right=0.97, top=0.95, bottom=0.07, hspace=0.1)
-    axes = np.atleast_1d(fig.subplots(len(names), 1, sharex=True))
+    # per output: magnitude [output unit / input unit] above its phase [deg]
+    fig = Figure(figsize=(8.5, 4.2 * len(names) + 0.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(2 * len(names), 1, sharex=True))
     inputs = [n for n, c in measurement.channels.items() if c.role == "input"]
     u = measurement.channels[inputs[0]].values if inputs else None
-    for ax, name in zip(axes, names):
+    u_unit = measurement.channels[inputs[0]].unit if inputs else ""
+    for k, name in enumerate(names):
+        ax, ax_phase = axes[2 * k], axes[2 * k + 1]
         ch = comparison.channels[name]
         if u is None:
             continue
         f, hm = frequency_response(comparison.time, u, ch.measured)
         _, hs = frequency_response(comparison.time, u, ch.simulated)
-        ax.semilogy(f, hm, color="k", lw=0.8, label="data")
-        ax.semilogy(f, hs, color="tab:red", lw=0.8, alpha=0.85, label="model")
-        ax.set_ylabel(f"|{name}/{inputs[0]}|")
+        ax.semilogy(f, np.abs(hm), color="k", lw=0.8, label="data")
+        ax.semilogy(f, np.abs(hs), color="tab:red", lw=0.8, alpha=0.85, label="model")
+        ax.set_ylabel(f"|{name}/{inputs[0]}|\n[{ch.unit}/({u_unit})]")
         ax.legend(fontsize=8)
         ax.grid(True, which="both", alpha=0.3)
+        ax_phase.plot(f, np.degrees(np.angle(hm)), color="k", lw=0.8)
+        ax_phase.plot(f, np.degrees(np.angle(hs)), color="tab:red", lw=0.8, alpha=0.85)
+        ax_phase.set_ylabel("phase [deg]")
+        ax_phase.set_ylim(-185, 185)
+        ax_phase.set_yticks([-180, -90, 0, 90, 180])
+        ax_phase.grid(True, which="both", alpha=0.3)
     for row in comparison.modes:
         for ax in axes:
             ax.axvline(row["model_frequency_hz"], color="tab:red", lw=0.5, ls=":")
@@ -163,27 +175,34 @@ def frf_figure(comparison, measurement) -> Figure:
     return fig
 
 
+#: the smallest damping ratio the log axis of modes.png draws (an undamped mode is drawn here)
+ZETA_FLOOR = 1e-5
+
+
 def modes_figure(modes: list[dict]) -> Figure:
     """Damping ratio against natural frequency: model eigenvalues and modes identified from the data."""
     fig = Figure(figsize=(7.0, 4.5))
     fig.subplots_adjust(left=0.12, right=0.97, top=0.92, bottom=0.12)
     ax = fig.add_subplot(1, 1, 1)
     fm = [r["model_frequency_hz"] for r in modes]
-    zm = [max(r["model_damping_ratio"], 1e-5) for r in modes]
-    ax.plot(fm, zm, "s", color="tab:red", mfc="none", label="model (eigenvalues)")
+    # an undamped model has ζ = 0, which a log axis cannot show: drawn at the floor, and the legend says so
+    zm = [max(r["model_damping_ratio"], ZETA_FLOOR) for r in modes]
+    floored = any(r["model_damping_ratio"] < ZETA_FLOOR for r in modes)
+    ax.plot(fm, zm, "s", color="tab:red", mfc="none",
+            label="model (eigenvalues)" + (f"; undamped drawn at ζ = {ZETA_FLOOR:g}" if floored else ""))
     good = [r for r in modes if r["identified"]]
     bad = [r for r in modes if not r["identified"]]
     if good:
-        ax.errorbar([r["data_frequency_hz"] for r in good], [max(r["data_damping_ratio"], 1e-5) for r in good],
+        ax.errorbar([r["data_frequency_hz"] for r in good], [max(r["data_damping_ratio"], ZETA_FLOOR) for r in good],
                     xerr=[r["data_frequency_std"] for r in good], yerr=[r["data_damping_std"] for r in good],
                     fmt="o", color="k", label="data (identified)")
     if bad:
-        ax.plot([r["data_frequency_hz"] for r in bad], [max(r["data_damping_ratio"], 1e-5) for r in bad], "x",
+        ax.plot([r["data_frequency_hz"] for r in bad], [max(r["data_damping_ratio"], ZETA_FLOOR) for r in bad], "x",
                 color="0.5", label="data (poorly identified)")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("natural frequency [Hz]")
-    ax.set_ylabel("damping ratio")
+    ax.set_ylabel("damping ratio ζ [-]")
     ax.set_title("modes: model against data", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
