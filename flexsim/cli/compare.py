@@ -105,4 +105,5 @@ def run(args) -> int:
         print(text_summary(comparison))
         if args.output:
             print(f"report: {Path(args.output) / 'summary.md'}")
+            print(f"history: {archive} ({len(entries)} model versions of this measurement, told apart by content)")
     return 0

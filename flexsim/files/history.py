@@ -9,8 +9,11 @@ successive model versions share it::
       nominal/summary.md          <- flexsim compare model.toml run.h5 -o reports/nominal
       damped/summary.md           <- flexsim compare model+kv.toml run.h5 -o reports/damped
 
-Entries are grouped by measurement (the SHA-256 of the measurement file's
-bytes, so a renamed copy is the same measurement). A model version is
+Entries are grouped by measurement, identified by its content
+(:func:`measurement_digest`: the SHA-256 of its arm, time base and channels'
+names, units, roles and values), so a renamed copy and the ``.h5`` and
+``.csv`` copies of the same data are one measurement. Groups of an older
+archive keyed by the file's bytes are moved to the content key when met. A model version is
 identified by the SHA-256 of its model file's text and of the effects
 applied: comparing the same version again updates its entry in place, a new
 version is appended with the next version number. The archive is written
@@ -26,7 +29,10 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
+
 from flexsim.errors import FlexsimError
+from flexsim.files import measurement as measurement_io
 
 FORMAT = "flexsim.compare_history"
 VERSION = 1
@@ -46,6 +52,33 @@ def file_digest(path: str | os.PathLike) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def measurement_digest(measurement: "measurement_io.Measurement") -> str:
+    """SHA-256 of a measurement's content: arm, time base [s], and each channel's name, unit, role and values.
+
+    The values enter as little-endian float64 bytes: the HDF5 and CSV writers
+    round-trip them exactly (CSV with 17 significant digits), so the two copies
+    of one measurement have one digest; descriptions and noise levels do not enter.
+    """
+    h = hashlib.sha256()
+    h.update(measurement.arm.encode())
+    h.update(np.ascontiguousarray(measurement.time, dtype="<f8").tobytes())
+    for name in sorted(measurement.channels):
+        channel = measurement.channels[name]
+        h.update(f"\0{name}\0{channel.unit}\0{channel.role}\0".encode())
+        h.update(np.ascontiguousarray(channel.values, dtype="<f8").tobytes())
+    return h.hexdigest()
+
+
+def _measurement_key(data: dict, measurement_path: str | os.PathLike) -> str:
+    """The content key of a measurement file; an older group keyed by the file's bytes is moved to it."""
+    key = measurement_digest(measurement_io.read(measurement_path))
+    legacy = file_digest(measurement_path)
+    groups = data["measurements"]
+    if legacy in groups and key not in groups:
+        groups[key] = groups.pop(legacy)
+    return key
 
 
 def model_digest(text: str, effects: list) -> str:
@@ -110,7 +143,7 @@ def record(path: str | os.PathLike, measurement_path: str | os.PathLike, entry: 
     """Add (or update) ``entry`` for the measurement in the archive at ``path``; return its entries, in version order."""
     path = Path(path)
     data = load(path)
-    key = file_digest(measurement_path)
+    key = _measurement_key(data, measurement_path)
     group = data["measurements"].setdefault(key, {"measurement": str(measurement_path), "entries": []})
     group["measurement"] = str(measurement_path)
     entries = group["entries"]
@@ -130,7 +163,7 @@ def record(path: str | os.PathLike, measurement_path: str | os.PathLike, entry: 
 def entries(path: str | os.PathLike, measurement_path: str | os.PathLike) -> list[dict]:
     """The entries of one measurement in the archive (empty when none)."""
     data = load(path)
-    group = data["measurements"].get(file_digest(measurement_path))
+    group = data["measurements"].get(_measurement_key(data, measurement_path))
     return list(group["entries"]) if group else []
 
 
