@@ -9,6 +9,7 @@ from pathlib import Path
 from flexsim.cli.common import print_json
 from flexsim.errors import FlexsimError
 from flexsim.files import history, measurement, modelfile
+from flexsim.files.kinds import KINDS, file_kind
 from flexsim.model.effects import load_user_effects
 
 
@@ -56,6 +57,11 @@ def load_inputs(args):
         if args.elements < 1:
             raise FlexsimError(f"--elements must be >= 1; got {args.elements}")
         spec = spec.with_overrides({"mesh.elements": args.elements})
+    kind = file_kind(args.measurement)
+    if kind not in ("measurement", "unknown"):  # an unknown file gets the reader's own fault
+        hint = {"archive": "; write it as one first: flexsim export ARCHIVE -o run.h5"}.get(kind, "")
+        raise FlexsimError(f"{args.measurement}: is {KINDS[kind]}, not a measurement file (HDF5 or CSV, "
+                           f"shared/formats/measurement.md){hint}")
     meas = measurement.read(args.measurement)
     return spec, meas
 
