@@ -28,3 +28,15 @@ def test_a_scenario_given_as_measurement_is_named(capsys, command):
     err = capsys.readouterr().err.strip()
     assert err == (f"flexsim {command}: error: {scenario}: is a scenario file, not a measurement file "
                    "(HDF5 or CSV, shared/formats/measurement.md)")
+
+
+def test_set_on_compare_is_checked_and_candidates_suggest(capsys, shared):
+    measurement = shared / "data" / "example_damped.h5"
+    assert main(["compare", str(REPO / "models" / "liu2016.toml"), str(measurement), "--set", "link.EJ=3"]) == 2
+    assert "link.EJ: unknown parameter (did you mean 'link.EI'?)" in capsys.readouterr().err
+    assert main(["diagnose", str(REPO / "models" / "liu2016.toml"), str(measurement),
+                 "--candidates", "kelvin_voigt_dampin"]) == 2
+    assert "(did you mean 'kelvin_voigt_damping'?)" in capsys.readouterr().err
+    assert main(["diagnose", str(REPO / "models" / "liu2016.toml"), str(measurement), "--set", "link.EI=3",
+                 "--apply"]) == 2
+    assert "--apply with --set" in capsys.readouterr().err

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
-from flexsim.cli.common import print_json
+from flexsim.cli.common import parse_assignments, print_json
 from flexsim.errors import FlexsimError
 from flexsim.files import history, measurement, modelfile
 from flexsim.files.kinds import KINDS, file_kind
@@ -29,6 +30,8 @@ def add_parser(sub) -> None:
     p.add_argument("--effects", action="append", metavar="FILE", default=[],
                    help="Python file of user effects to load (repeatable)")
     p.add_argument("--elements", type=int, help="beam elements to start from (default: the model file's mesh)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a model parameter before comparing, e.g. link.EI=3.0 (as flexsim run --set)")
     p.add_argument("--no-refine", action="store_true",
                    help="do not refine the mesh to convergence (only report the check against the doubled mesh)")
     p.add_argument("--no-modes", action="store_true", help="skip the identification of natural frequencies")
@@ -53,6 +56,14 @@ def load_inputs(args):
     for file in args.effects:
         load_user_effects(file)
     spec = modelfile.load(args.model)
+    if getattr(args, "set", None):
+        if getattr(args, "apply", None) is not None:
+            raise FlexsimError("--apply with --set: the applied model would lose the override; write it into the "
+                               "model file first")
+        overrides = parse_assignments(args.set)
+        # the overrides enter the text, so the history counts the overridden model as a version of its own
+        spec = replace(spec.with_overrides(overrides),
+                       text=spec.text + "".join(f"\n# --set {k}={v!r}" for k, v in overrides.items()))
     if getattr(args, "elements", None) is not None:
         if args.elements < 1:
             raise FlexsimError(f"--elements must be >= 1; got {args.elements}")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from flexsim.cli.common import print_json
 from flexsim.cli.compare import Progress, load_inputs, record_history
-from flexsim.errors import FlexsimError
+from flexsim.errors import FlexsimError, did_you_mean
 from flexsim.files import applied, modelfile
 from flexsim.model.effects import EFFECTS
 
@@ -33,6 +33,8 @@ def add_parser(sub) -> None:
     p.add_argument("--candidates", metavar="NAMES",
                    help="comma-separated effect names to try (default: every registered effect)")
     p.add_argument("--elements", type=int, help="beam elements to start from (default: the model file's mesh)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a model parameter before diagnosing, e.g. link.EI=3.0 (as flexsim run --set)")
     p.add_argument("--no-refine", action="store_true", help="do not refine the mesh to convergence")
     p.add_argument("--no-modes", action="store_true", help="skip the identification of natural frequencies")
     p.add_argument("--jobs", type=int, metavar="N",
@@ -53,7 +55,8 @@ def run(args) -> int:
         names = [n.strip() for n in args.candidates.split(",") if n.strip()]
         unknown = [n for n in names if n not in EFFECTS]
         if unknown:
-            raise FlexsimError(f"--candidates: unknown effect {unknown[0]!r}; known: {', '.join(sorted(EFFECTS))}")
+            raise FlexsimError(f"--candidates: unknown effect {unknown[0]!r}{did_you_mean(unknown[0], EFFECTS)}; "
+                               f"known: {', '.join(sorted(EFFECTS))}")
     if args.jobs is not None and args.jobs < 1:
         raise FlexsimError(f"--jobs must be >= 1; got {args.jobs}")
     diagnosis = diagnose(spec, meas, names=names, refine=not args.no_refine, modes=not args.no_modes,
