@@ -207,7 +207,9 @@ def close_loop_linear(plant: Model, ctrl: LinearRealization) -> Model:
         if name not in channels:
             e = np.zeros(len(inputs))
             e[len(ext) + j] = 1.0
-            channels[name] = Channel(name, "", r=e, doc="reference signal")
+            # a reference <channel>_reference is in the unit of the channel it sets (contact_force_reference [N])
+            tracked = plant.channels.get(name.removesuffix("_reference"))
+            channels[name] = Channel(name, tracked.unit if tracked is not None else "", r=e, doc="reference signal")
     for name, (unit, cx, dy, dr) in ctrl.extra_outputs.items():
         cx, dy, dr = (np.asarray(x, dtype=float) for x in (cx, dy, dr))
         channels[name] = Channel(
