@@ -52,7 +52,20 @@ def test_a_command_given_as_module_replaces_its_name(monkeypatch, capsys):
     assert "newmark" in capsys.readouterr().out
 
 
-def test_list_loads_a_user_effect_file_and_prints_options(capsys):
+@pytest.fixture
+def registries():
+    """Restore the effect and controller registries after a test that loads user files."""
+    import flexsim.model.effects as fx
+    from flexsim.controllers import CONTROLLERS
+
+    saved = dict(fx.EFFECTS), dict(fx._LOADED_FILES), dict(CONTROLLERS), dict(CONTROLLERS._files)
+    yield
+    for table, old in zip((fx.EFFECTS, fx._LOADED_FILES, CONTROLLERS, CONTROLLERS._files), saved):
+        table.clear()
+        table.update(old)
+
+
+def test_list_loads_a_user_effect_file_and_prints_options(capsys, registries):
     examples = Path(__file__).resolve().parents[1] / "examples"
     assert app.main(["list", "effects", "--effects", str(examples / "user_effect.py")]) == 0
     out = capsys.readouterr().out
@@ -62,7 +75,7 @@ def test_list_loads_a_user_effect_file_and_prints_options(capsys):
     assert "    option smoothing [rad/s] (default 0.0001)" in out
 
 
-def test_list_json_controllers_file_signals_and_backends(capsys):
+def test_list_json_controllers_file_signals_and_backends(capsys, registries):
     examples = Path(__file__).resolve().parents[1] / "examples"
     assert app.main(["list", "controllers", "--controllers", str(examples / "my_controllers.py"), "--json"]) == 0
     entries = {e["name"]: e for e in json.loads(capsys.readouterr().out)}
