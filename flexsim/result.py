@@ -59,5 +59,7 @@ class Result:
                     f"channel {name!r} has shape {values.shape}; expected {self.time.shape} like time"
                 )
             self.channels[name] = values
-            self.units.setdefault(name, CHANNEL_UNITS.get(name, ""))
+            # a reference <channel>_reference is in the unit of the channel it sets
+            if not self.units.get(name):
+                self.units[name] = CHANNEL_UNITS.get(name) or CHANNEL_UNITS.get(name.removesuffix("_reference"), "")
             self.roles.setdefault(name, "input" if name in INPUT_CHANNELS else "output")
