@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
-from flexsim.cli.common import print_json
+from flexsim.cli.common import parse_assignments, print_json
 from flexsim.errors import FlexsimError
 from flexsim.files import history, measurement, modelfile
 from flexsim.files.measurement.data import check_comparable
 from flexsim.files.output import check_output_directory
+from flexsim.files.kinds import KINDS, file_kind
 from flexsim.model.effects import load_user_effects
 
 
@@ -30,6 +32,8 @@ def add_parser(sub) -> None:
     p.add_argument("--effects", action="append", metavar="FILE", default=[],
                    help="Python file of user effects to load (repeatable)")
     p.add_argument("--elements", type=int, help="beam elements to start from (default: the model file's mesh)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a model parameter before comparing, e.g. link.EI=3.0 (as flexsim run --set)")
     p.add_argument("--no-refine", action="store_true",
                    help="do not refine the mesh to convergence (only report the check against the doubled mesh)")
     p.add_argument("--no-modes", action="store_true", help="skip the identification of natural frequencies")
@@ -56,10 +60,23 @@ def load_inputs(args):
     for file in args.effects:
         load_user_effects(file)
     spec = modelfile.load(args.model)
+    if getattr(args, "set", None):
+        if getattr(args, "apply", None) is not None:
+            raise FlexsimError("--apply with --set: the applied model would lose the override; write it into the "
+                               "model file first")
+        overrides = parse_assignments(args.set)
+        # the overrides enter the text, so the history counts the overridden model as a version of its own
+        spec = replace(spec.with_overrides(overrides),
+                       text=spec.text + "".join(f"\n# --set {k}={v!r}" for k, v in overrides.items()))
     if getattr(args, "elements", None) is not None:
         if args.elements < 1:
             raise FlexsimError(f"--elements must be >= 1; got {args.elements}")
         spec = spec.with_overrides({"mesh.elements": args.elements})
+    kind = file_kind(args.measurement)
+    if kind not in ("measurement", "unknown"):  # an unknown file gets the reader's own fault
+        hint = {"archive": "; write it as one first: flexsim export ARCHIVE -o run.h5"}.get(kind, "")
+        raise FlexsimError(f"{args.measurement}: is {KINDS[kind]}, not a measurement file (HDF5 or CSV, "
+                           f"shared/formats/measurement.md){hint}")
     meas = measurement.read(args.measurement)
     check_comparable(meas, str(args.measurement))
     return spec, meas
@@ -110,4 +127,5 @@ def run(args) -> int:
         print(text_summary(comparison))
         if args.output:
             print(f"report: {Path(args.output) / 'summary.md'}")
+            print(f"history: {archive} ({len(entries)} model versions of this measurement, told apart by content)")
     return 0

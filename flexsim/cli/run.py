@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
-from flexsim.cli.common import parse_assignments
+from flexsim.cli.common import Progress, parse_assignments, print_json
 from flexsim.errors import FlexsimError
 from flexsim.files import archive, scenario
 from flexsim.files.output import OutputLock, check_output
@@ -23,28 +22,8 @@ def add_parser(sub) -> None:
                    help="override a scenario key (solver.dt=1e-4) or a model parameter (link.EI=3.0)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--force", action="store_true", help="replace an existing file at -o that is not a flexsim archive")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
-
-
-class Progress:
-    """Progress on stderr for runs longer than a second: percent done and simulated time."""
-
-    def __init__(self, enabled: bool = True) -> None:
-        self.enabled = enabled
-        self.start = time.perf_counter()
-        self.shown = False
-
-    def __call__(self, fraction: float, t: float) -> None:
-        if not self.enabled or time.perf_counter() - self.start < 1.0:
-            return
-        end = "\r" if sys.stderr.isatty() else "\n"
-        print(f"  {100 * fraction:5.1f} %  t = {t:.4g} s  ({time.perf_counter() - self.start:.1f} s wall)", end=end,
-              file=sys.stderr, flush=True)
-        self.shown = True
-
-    def close(self) -> None:
-        if self.shown and sys.stderr.isatty():
-            print(file=sys.stderr)
 
 
 def summary(result) -> str:
@@ -81,6 +60,12 @@ def run(args) -> int:
             archive.write(result, out, provenance={"command_line": ["flexsim", *sys.argv[1:]]})
         except OSError as exc:
             raise FlexsimError(f"{out}: cannot write the archive: {exc.strerror or exc}") from None
+    if args.json:
+        print_json({"scenario": sc.name, "success": result.success, "message": result.message, "archive": str(out),
+                    "wall_time": result.metadata.get("wall_time"), "steps": result.metadata.get("stats", {}).get("steps"),
+                    "channels": {name: {"unit": result.units.get(name, ""), "final": float(v[-1]),
+                                        "peak": float(np.abs(v).max())} for name, v in result.channels.items()}})
+        return 0 if result.success else 1
     print(f"scenario {sc.name}: {result.message or 'finished'}")
     print(summary(result))
     print(f"archive: {out}")
