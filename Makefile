@@ -10,6 +10,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
+	$(VENV)/bin/python -m flexsim.simulate.two_link_nonlinear  # compile the nonlinear arm's numba kernels once
 	touch $(STAMP)
 
 venv: $(STAMP)

@@ -43,7 +43,7 @@ JSON_CASES = {
     "poles_force": (["poles", "scenarios/liu2016_force_regulation.toml", "--json"], False, False),
     "converge_liu": (["converge", "models/liu2016.toml", "--json"], False, False),
     "converge_force": (["converge", "scenarios/liu2016_force_regulation.toml", "--json"], False, False),
-    "compare_liu": (["compare", "models/liu2016.toml", "{shared}/example_damped.h5", "--json", "--quiet"], True, False),
+    "compare_liu": (["compare", "models/liu2016.toml", "{shared}/example_damped.h5", "--json", "--quiet"], True, True),
     "compare_two_link": (["compare", "models/damaren1998.toml", "{shared}/two_link_example.h5", "--json", "--quiet"],
                          True, True),
     "diagnose_liu": (["diagnose", "models/liu2016.toml", "{shared}/example_damped.h5", "--json", "--quiet"],

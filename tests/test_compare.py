@@ -130,6 +130,7 @@ def test_compare_example_with_damping(shared, tmp_path):
     assert data["effects"] == [{"name": "kelvin_voigt_damping", "c": 2.5e-3}]
 
 
+@pytest.mark.slow  # the whole example with its report and history (~25 s); the golden compare test holds its JSON
 def test_compare_command_report_and_history(shared, tmp_path, monkeypatch, capsys):
     """compare -o writes the report; the archive beside it keeps one entry per model version."""
     meas = tmp_path / "run.h5"

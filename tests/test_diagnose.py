@@ -107,7 +107,13 @@ def run_cli(monkeypatch, argv):
     return cli.main(argv)
 
 
-@pytest.mark.parametrize("name", list(HIDDEN), ids=list(HIDDEN))
+#: hidden effects tried in the default suite (one of each kind of physics: material damping, a lag of the input, a
+#: sensor); the others run with ``-m slow`` (about 6 s each on the 2-core machine)
+FAST_HIDDEN = ("kelvin_voigt_damping", "actuator_lag", "sensor_gain")
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, id=n, marks=() if n in FAST_HIDDEN else pytest.mark.slow)
+                                  for n in HIDDEN])
 def test_hidden_effect_found(spec, name):
     values, key = HIDDEN[name]
     m = measured_run([{"name": name, **values}])
@@ -145,6 +151,7 @@ def test_unexplained_sensor_offset(spec):
     assert d.description.startswith("the error is unexplained") and "contact_force" in d.description
 
 
+@pytest.mark.slow  # the whole example end to end (~20 s); the golden diagnose test holds the same JSON
 def test_example_kelvin_voigt(shared, spec):
     """shared/data/example_damped.h5: verdict kelvin_voigt_damping, c = 2.5e-3 s (README) within 10 %.
 
@@ -160,6 +167,7 @@ def test_example_kelvin_voigt(shared, spec):
     assert all(0.98 <= c.error_noise <= 1.05 for c in d.final.channels.values())
 
 
+@pytest.mark.slow  # the whole example end to end (~20 s); the golden diagnose test holds the same JSON
 def test_json_apply_compare_history(tmp_path, monkeypatch, capsys):
     """diagnose --json --apply -o: the exact JSON; the new model file compares at the noise; two versions in the history."""
     values, _ = HIDDEN["hub_viscous_friction"]

@@ -68,7 +68,8 @@ def _declared(fit) -> dict:
     return fit.declaration()
 
 
-@pytest.mark.parametrize("case", list(SETS), ids=list(SETS))
+@pytest.mark.parametrize("case", [pytest.param(c, id=c, marks=pytest.mark.slow if c == "three" else ())
+                                  for c in SETS])  # the three-effect search: ~10 s, with -m slow
 def test_hidden_set_found(spec, case):
     hidden = SETS[case]
     m = measured_run(hidden)

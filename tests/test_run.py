@@ -120,7 +120,7 @@ def test_ctrl_c_leaves_no_complete_archive(tmp_path):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
         [sys.executable, "-m", "flexsim.cli", "run", str(path), "-o", str(out),
-         "--set", "solver.t_end=400.0", "--set", "solver.dt=1e-4", "--set", "mesh.elements=16"],
+         "--set", "solver.t_end=200.0", "--set", "solver.dt=1e-4", "--set", "mesh.elements=16"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tmp_path,
     )
     # wait for the run's first progress line (it is then stepping, past the imports), not for a fixed time:

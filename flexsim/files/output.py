@@ -22,7 +22,7 @@ import h5py
 from flexsim.errors import ArchiveError, FlexsimError, located
 
 #: the suffixes each written format accepts
-SUFFIXES = {"archive": (".h5", ".hdf5"), "measurement": (".h5", ".hdf5", ".csv"), "figure": (".png",),
+SUFFIXES = {"archive": (".h5", ".hdf5"), "measurement": (".h5", ".hdf5", ".csv"), "figure": (".png", ".pdf", ".svg"),
             "json": (".json",)}
 
 
@@ -60,7 +60,7 @@ def check_output(path: str | os.PathLike, kind: str = "archive", force: bool = F
     path
         The output file.
     kind
-        ``"archive"`` (HDF5), ``"measurement"`` (HDF5 or CSV), ``"figure"`` (PNG) or ``"json"``: the
+        ``"archive"`` (HDF5), ``"measurement"`` (HDF5 or CSV), ``"figure"`` (PNG, PDF or SVG, as matplotlib writes them) or ``"json"``: the
         suffixes allowed (:data:`SUFFIXES`).
     force
         Replace an existing file that is not a flexsim archive (``--force``).

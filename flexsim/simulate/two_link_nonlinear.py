@@ -28,6 +28,7 @@ from flexsim import __version__
 from flexsim.model.flexible.arm import CHANNELS, Terms, two_link_arm
 from flexsim.result import Result
 from flexsim.simulate.integrators.nonlinear import GaussLegendre, integrate
+from flexsim.simulate.slew import slew_torques
 
 #: joint torques: a callable t [s] -> (τ1, τ2) [N m], or samples (time (k,), torques (k, 2))
 Torques = Callable[[float], np.ndarray] | tuple[np.ndarray, np.ndarray]
@@ -144,3 +145,22 @@ def simulate_two_link(params: dict[str, float], torques: Torques, t_end: float, 
             "wall_time": _time.perf_counter() - wall,
         },
     )
+
+
+def compile_kernels() -> None:
+    """Run a 4 ms slew on a coarse arm so that numba compiles (and caches on disk) the compiled equations.
+
+    ``make venv`` calls it once after installing (``python -m flexsim.simulate.two_link_nonlinear``), as an
+    extension is built at install: the first run or test then starts without the one-time compile (about 28 s on
+    the 2-core machine). The compiled code depends on the argument types only, not on the mesh or the mode count.
+    """
+    # the arm of Damaren (1998), Table 1 (models/damaren1998.toml)
+    params = {"link1.length": 0.5, "link2.length": 0.5, "link1.mass": 0.1, "link2.mass": 0.1, "link1.EI": 1.0,
+              "link2.EI": 1.0, "tip1.mass": 1.0, "tip2.mass": 1.0, "tip1.inertia": 1e-3, "tip2.inertia": 1e-3,
+              "rotor1.mass": 0.0, "rotor2.mass": 0.0, "rotor1.inertia": 1e-3, "rotor2.inertia": 1e-3}
+    time, tau = slew_torques(params, t_end=0.004, sample=1e-3)
+    simulate_two_link(params, (time, tau), t_end=0.004, dt=1e-3, elements=4, modes=4)
+
+
+if __name__ == "__main__":
+    compile_kernels()
