@@ -190,6 +190,7 @@ def test_stiff_links_track_the_rigid_trajectory(params, feedforward_run):
     assert flexible[-1] > 1e3 * error.max()
 
 
+@pytest.mark.slow  # two 10 s slews on exudyn (~5 s)
 def test_mu_tip_pd_tracks_better_than_feedforward_at_10_s(params, feedforward_run):
     _, ff = feedforward_run
     result, pd = _run(params, dm.MuTipPD({"theta_d": THETA_D, "duration": T, "mu": 0.96}))

@@ -139,6 +139,7 @@ def test_no_hidden_effect(spec):
     assert d.description.startswith("nothing is missing")
 
 
+@pytest.mark.slow  # an unexplained sensor offset on the full example mesh (~7 s); tests/test_diagnose_sets.py keeps an unexplained case in the default suite
 def test_unexplained_sensor_offset(spec):
     """A constant offset of 10 x noise on the contact force: no candidate removes most of it."""
     m = measured_run([])

@@ -212,6 +212,7 @@ def test_unforced_undamped_arm_conserves_energy(damaren):
 # --------------------------------------------------------------------------- the pre-step hold
 
 
+@pytest.mark.slow  # a three-step order study on exudyn (~6 s)
 def test_prestep_hold_is_a_first_order_delay(damaren):
     """Halving h halves the difference between the pre-step controller and the implicit reference."""
     def run(h, coupling):

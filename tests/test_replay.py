@@ -130,6 +130,7 @@ def test_equilibrium_initial_state():
         np.testing.assert_allclose(out[n], static[n], rtol=1e-9, atol=0)
 
 
+@pytest.mark.slow  # a sub-step refinement study of the friction replay (~4 s)
 def test_nonlinear_replay_converges():
     """Coulomb friction: the adaptive per-point solve converges as the sub-steps and tolerance are refined, and
     agrees with Newmark at a small step (Newmark's own error, ~1e-4 of the signal, sets the tolerance)."""
