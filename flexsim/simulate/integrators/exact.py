@@ -38,7 +38,7 @@ from flexsim.linear.discretize import phi_inputs
 from flexsim.linear.statespace import state_space
 from flexsim.model.form import Model
 from flexsim.result import Result
-from flexsim.simulate.integrators.base import InputFunction, register_integrator
+from flexsim.simulate.integrators.base import InputFunction, initial_coordinates, register_integrator
 from flexsim.simulate.integrators.modal import ModalRecurrence, balanced, energy_coordinates
 
 #: |z| below which the φ-functions are summed as series (their recursion cancels)
@@ -119,12 +119,7 @@ class Exact:
         except FlexsimError as exc:
             raise IntegrationError(str(exc)) from None
         n2, n1 = model.n2, model.n1
-        q = np.zeros(n2) if q0 is None else np.array(q0, dtype=float)
-        v = np.zeros(n2) if v0 is None else np.array(v0, dtype=float)
-        z = np.zeros(n1) if z0 is None else np.array(z0, dtype=float)
-        for label, arr, size in (("q0", q, n2), ("v0", v, n2), ("z0", z, n1)):
-            if arr.shape != (size,):
-                raise IntegrationError(f"initial {label} has shape {arr.shape}; expected ({size},)")
+        q, v, z = initial_coordinates(n2, n1, q0, v0, z0)
         self.x = self.ss.state(q, v, z)
         self.r_now = np.asarray(inputs(np.array([self.t])), dtype=float).reshape(1, -1)[0]
         self.stats = {"steps": 0, "factorizations": 0, "newton_iterations": 0}

@@ -45,7 +45,7 @@ from flexsim.linear.statespace import constraint_basis
 from flexsim.model.form import Model
 from flexsim.registry import Parameter
 from flexsim.result import Result
-from flexsim.simulate.integrators.base import InputFunction, register_integrator
+from flexsim.simulate.integrators.base import InputFunction, initial_coordinates, register_integrator
 from flexsim.simulate.integrators.modal import ModalRecurrence, balanced, energy_coordinates
 
 #: progress(fraction_done, t) is called about twice a second on long runs
@@ -124,12 +124,7 @@ class NewmarkFamily:
         n2, m, n1 = model.n2, model.m, model.n1
         self.sizes = (n2, m, n1)
         self.m_pos = model.m_pos
-        q = np.zeros(n2) if q0 is None else np.array(q0, dtype=float)
-        v = np.zeros(n2) if v0 is None else np.array(v0, dtype=float)
-        z = np.zeros(n1) if z0 is None else np.array(z0, dtype=float)
-        for label, arr, size in (("q0", q, n2), ("v0", v, n2), ("z0", z, n1)):
-            if arr.shape != (size,):
-                raise IntegrationError(f"initial {label} has shape {arr.shape}; expected ({size},)")
+        q, v, z = initial_coordinates(n2, n1, q0, v0, z0)
         self.r_now = self._r(self.t)
         a, mu, zdot = self._consistent_acceleration(self.t, q, v, z, self.r_now)
         self.state = self._pack(q, v, a, mu, z, zdot)
