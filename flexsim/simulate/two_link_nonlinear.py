@@ -26,6 +26,7 @@ import numpy as np
 
 from flexsim import __version__
 from flexsim.model.flexible.arm import CHANNELS, Terms, two_link_arm
+from flexsim.model.flexible.description import NonlinearTwoLink
 from flexsim.result import Result
 from flexsim.simulate.integrators.nonlinear import GaussLegendre, integrate
 from flexsim.simulate.slew import slew_torques
@@ -145,6 +146,51 @@ def simulate_two_link(params: dict[str, float], torques: Torques, t_end: float, 
             "wall_time": _time.perf_counter() - wall,
         },
     )
+
+
+def simulate_model(model: NonlinearTwoLink, time: np.ndarray, U: np.ndarray, outputs, hold: str = "linear"
+                   ) -> tuple[np.ndarray, dict]:
+    """Outputs, shape (n, len(outputs)), of the nonlinear two-link ``model`` driven by the torques U on ``time``.
+
+    The one replay body of the nonlinear two-link arm (compare, diagnose and synthesize call it, as
+    :func:`flexsim.simulate.replay.simulate_outputs` for a linear model): the torques U (shape (n, 2), columns
+    ``model.inputs``) are held linearly between the samples, the arm starts at rest, undeformed, at
+    ``model.initial_angles`` (None: the recorded first samples are not known here, so 0), and is stepped at
+    ``model.step`` (None: the sample interval).
+
+    Returns
+    -------
+    (Y, method)
+        The channels as recorded, and how they were computed (discretization, step, solver counters).
+    """
+    from flexsim.errors import FlexsimError
+
+    if hold != "linear":
+        raise FlexsimError(f"the nonlinear two-link arm replays first-order-hold inputs only; input_hold = {hold!r}")
+    time = np.asarray(time, dtype=float)
+    if abs(time[0]) > 1e-12:
+        raise FlexsimError(f"the record must start at t = 0; it starts at {time[0]:g} s")
+    kv = set(model.kelvin_voigt)
+    unsupported = [name for name, value, absent in (
+        ("gravity", model.gravity, 0.0), ("joint_viscous", model.joint_viscous, (0.0, 0.0)),
+        ("joint_coulomb", model.joint_coulomb, (0.0, 0.0)), ("joint_stiffness", model.joint_stiffness, (np.inf, np.inf)),
+        ("actuator_lag", model.actuator_lag, (0.0, 0.0))) if tuple(np.atleast_1d(value)) != tuple(np.atleast_1d(absent))]
+    if unsupported or len(kv) > 1:
+        raise FlexsimError(f"not yet simulated by the nonlinear two-link arm: {unsupported or ['kelvin_voigt per link']}")
+    dt = float(model.step or np.median(np.diff(time)))
+    t_end = float(time[-1])
+    result = simulate_two_link(model.params, (time, np.asarray(U, dtype=float)), t_end=t_end, dt=dt,
+                               elements=model.elements, modes=model.modes, kelvin_voigt=kv.pop(),
+                               theta0=model.initial_angles or (0.0, 0.0),
+                               output_every=max(1, int(round(float(np.median(np.diff(time))) / dt))))
+    if not result.success:
+        raise FlexsimError(f"the nonlinear two-link replay failed: {result.message}")
+    Y = np.column_stack([model.sensor_gain.get(name, 1.0) * np.interp(time, result.time, result.channels[name])
+                         for name in outputs])
+    method = {"model": "nonlinear two-link arm (floating frame, geometrically exact inextensible links)",
+              "elements": model.elements, "modes": model.modes, "step": dt, "input_hold": hold,
+              **{k: v for k, v in result.metadata["solver"].items() if k in ("integrator", "order", "tol")}}
+    return Y, method
 
 
 def compile_kernels() -> None:
