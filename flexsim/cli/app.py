@@ -16,7 +16,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
+import warnings
 from types import ModuleType
 
 from flexsim import __version__
@@ -95,16 +97,77 @@ def build_parser(command: str | None = None, load_all: bool = False) -> argparse
     return parser
 
 
+def _is_exact_solution_error(exc: BaseException) -> bool:
+    """True for :class:`flexsim.exact.roots.ExactSolutionError` (a reference asked outside its range).
+
+    Looked up among the loaded modules: when :mod:`flexsim.exact` was never imported, nothing raised it,
+    and ``flexsim --help`` does not pay for importing it.
+    """
+    roots = sys.modules.get("flexsim.exact.roots")
+    return roots is not None and isinstance(exc, roots.ExactSolutionError)
+
+
+def _with_set_hint(message: str, args: argparse.Namespace) -> str:
+    """``message``, with a hint for each ``--set KEY=TEXT`` it names whose TEXT is not a TOML value.
+
+    ``--set`` reads its values as TOML; text that is not TOML (``solver.dt=abc``, ``solver.dt=1e-3s``)
+    is taken as a string, which the checks then refuse as not a number. The hint says how numbers and
+    text are written.
+    """
+    hints = []
+    for key, text in _unparsed_assignments(getattr(args, "set", None)):
+        group, _, last = key.rpartition(".")
+        named = key in message or (group and f"{group}: {last}" in message)
+        example = _example(key, text, message)
+        if key and named and example:
+            hints.append(f"--set {key}={text} is not a TOML value, so it was read as the text {text!r}; {example}")
+    return message if not hints else f"{message} ({'; '.join(hints)})"
+
+
+def _example(key: str, text: str, message: str) -> str | None:
+    """How to write the value the check in ``message`` expected (a TOML array, number or whole number); None for text."""
+    expected = message.split("got")[0]
+    if re.search(r"\b(array|list)\b", expected):
+        return f"an array is written in brackets, e.g. --set {key}='[\"{text}\"]'"
+    if re.search(r"\b(number|float)\b", expected) and "whole number" not in expected:
+        return f"a number is written bare, e.g. --set {key}=0.001"
+    if re.search(r"\b(whole number|int|integer)\b", expected):
+        return f"a whole number is written bare, e.g. --set {key}=8"
+    return None  # text was expected, and text it was
+
+
+def _unparsed_assignments(items) -> list[tuple[str, str]]:
+    """(key, text) of the ``KEY=TEXT`` items whose TEXT does not parse as a TOML value."""
+    import tomllib  # small, and needed only on the way out of an error
+
+    out = []
+    for item in items or []:
+        if not isinstance(item, str) or "=" not in item:
+            continue
+        key, text = (part.strip() for part in item.split("=", 1))
+        try:
+            tomllib.loads(f"v = {text}")
+        except tomllib.TOMLDecodeError:
+            out.append((key, text))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``flexsim`` console script; returns the exit code."""
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(_requested(argv))
     args = parser.parse_args(argv)
     already_loaded = len(LOADED_FILES)
+    warnings.formatwarning = lambda message, category, *rest: f"flexsim {args.command}: warning: {message}\n"
     try:
         return int(args.func(args) or 0)
     except FlexsimError as exc:
-        print(f"flexsim {args.command}: error: {exc}", file=sys.stderr)
+        print(f"flexsim {args.command}: error: {_with_set_hint(str(exc), args)}", file=sys.stderr)
+        return 2
+    except Exception as exc:
+        if not _is_exact_solution_error(exc):
+            raise
+        print(f"flexsim {args.command}: error: the exact solution cannot be computed here: {exc}", file=sys.stderr)
         return 2
     except SystemExit as exc:  # raised by a plugin's code while the command ran
         print(f"flexsim {args.command}: error: a plugin called SystemExit({exc.code!r}) while the command ran; "

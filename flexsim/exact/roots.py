@@ -28,6 +28,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 __all__ = [
+    "ExactSolutionError",
     "alpha_roots",
     "beta_roots",
     "delta_roots",
@@ -43,6 +44,16 @@ _RTOL = 4.0 * np.finfo(float).eps
 _XTOL = 1e-300
 #: Grid points per interval of length π where an interval must be scanned.
 _SCAN_POINTS = 4000
+#: Largest k of :func:`alpha_roots`: c = k/(1 − k) = 999. The zeros move out to β ≈ c as k → 1 and the
+#: interval below 2c + 4 is scanned (about 2.5e6 points here); Liu's controller is passive for k < 0.730 only.
+K_MAX = 0.999
+
+
+class ExactSolutionError(ValueError):
+    """An exact solution asked for outside the range where it is computed; the message names the parameter and the range.
+
+    The command line prints it on one line (exit code 2), as it prints every user error.
+    """
 
 
 def _check_count(count: int) -> int:
@@ -67,9 +78,9 @@ def _solve(g, brackets: list[tuple[float, float]]) -> np.ndarray:
         elif g_hi == 0.0:
             roots[i] = hi
         elif np.sign(g_lo) == np.sign(g_hi):
-            raise RuntimeError(
-                f"bracket [{lo!r}, {hi!r}] of root {i + 1} holds no sign change "
-                f"(g = {g_lo!r}, {g_hi!r}); the asymptotic bracketing failed"
+            raise ExactSolutionError(
+                f"bracket [{float(lo)!r}, {float(hi)!r}] of root {i + 1} holds no sign change "
+                f"(g = {float(g_lo)!r}, {float(g_hi)!r}); the asymptotic bracketing failed"
             )
         else:
             roots[i] = brentq(g, lo, hi, xtol=_XTOL, rtol=_RTOL, maxiter=200)
@@ -118,6 +129,8 @@ def alpha_roots(k: float, count: int) -> np.ndarray:
     ValueError
         If k is outside [0, 1) (for k = 1, G_fu = G_λu has no zero on the
         imaginary axis: its zeros ±ω_zn are real, Appendix A1).
+    ExactSolutionError
+        If 0.999 = :data:`K_MAX` < k < 1: the zeros lie beyond β ≈ k/(1 − k) > 999, not computed.
 
     Notes
     -----
@@ -139,6 +152,9 @@ def alpha_roots(k: float, count: int) -> np.ndarray:
     k = float(k)
     if not 0.0 <= k < 1.0:
         raise ValueError(f"k must satisfy 0 <= k < 1; got {k!r}")
+    if k > K_MAX:
+        raise ExactSolutionError(f"k = {k!r}: the exact zeros of G_fu (Liu 2016, eq. 34) are computed for "
+                                 f"0 <= k <= {K_MAX} (they move out to β ≈ k/(1 − k) as k → 1; passive for k < 0.730)")
     c = k / (1.0 - k)
     b_safe = 2.0 * c + 4.0
     g = lambda b: _g_alpha(b, k)  # noqa: E731
@@ -367,7 +383,14 @@ def theta_roots(eps: float, count: int) -> np.ndarray:
     the link's root stiffness 3EI/ℓ. (Liu states the motion as "from n²π² to
     ω_βn"; Table 1 itself, ω_θ1 = 2.686² < π², shows it is to ω_β,n−1.)
     For large n, β_n ≈ (n − ¾)π + 1/(ε ((n − ¾)π)³) (Table 1, with 1/ε
-    printed as 29.5).
+    printed as 29.5). Where an end of a bracket lies within round-off of the
+    root (ε (nπ)³ or 1/(ε c³) below 1e-8), the first-order value at that end is
+    the root (:func:`_theta_root`), so every finite ε > 0 has its roots.
+
+    Raises
+    ------
+    ExactSolutionError
+        A root lost to round-off (not met for any ε tried, 5e-324 to 1e300).
 
     References
     ----------
@@ -382,10 +405,36 @@ def theta_roots(eps: float, count: int) -> np.ndarray:
     c = beta_roots(count - 1)
     # first root: (0, π); the scaled form 1 - (ε/3)β⁴ ... > 0 at β -> 0 for any ε < 3e24
     lo = min(1e-6, 0.5 * (3.0 / eps) ** 0.25)
-    # one scaling on both sides of β = 1: eq 33 / (β² cosh β)
-    first = _solve(
-        lambda b: 2.0 * _g_theta_small(b, eps) / math.cosh(b) if b < 1.0 else _g_theta(b, eps) / (b * b),
-        [(lo, math.pi)],
-    )
-    rest = _solve(lambda b: _g_theta(b, eps), [(c[m - 2], m * math.pi) for m in range(2, count + 1)])
-    return np.concatenate([first, rest])
+    if eps > 3e16:  # eq 33 / 2β² = 1 − (ε/3)β⁴ + O(β⁴): β_1 = (3/ε)^¼ to round-off once β_1⁴ < 1e-16
+        first = (3.0 / eps) ** 0.25
+    else:  # one scaling on both sides of β = 1: eq 33 / (β² cosh β)
+        first = _theta_root(
+            lambda b: 2.0 * _g_theta_small(b, eps) / math.cosh(b) if b < 1.0 else _g_theta(b, eps) / (b * b),
+            lo, math.pi, eps, None, 1)
+    rest = [_theta_root(lambda b: _g_theta(b, eps), c[m - 2], m * math.pi, eps, c[m - 2], m)
+            for m in range(2, count + 1)]
+    return np.concatenate([[first], rest])
+
+
+def _theta_root(g, lo: float, hi: float, eps: float, c: float | None, n: int) -> float:
+    """Root n of eq. 33 in its interlacing bracket (c_{n−1}, nπ), also where round-off hides an end's sign.
+
+    For ε (nπ)³ below round-off the root is β_n = nπ − ε (nπ)³/2 (the hub free); for 1/(ε c³) below
+    round-off it is β_n = c_{n−1} + 1/(ε c_{n−1}³) (the hub clamped): both from eq. 33 to first order
+    in the distance to the end, whose second-order term is then below the resolution of β.
+    """
+    g_lo, g_hi = g(lo), g(hi)
+    if g_lo == 0.0:
+        return float(lo)
+    if g_hi == 0.0:
+        return float(hi)
+    if np.sign(g_lo) != np.sign(g_hi):
+        return float(brentq(g, lo, hi, xtol=_XTOL, rtol=_RTOL, maxiter=200))
+    near_free = hi - 0.5 * eps * hi**3
+    near_clamped = None if c is None or eps * c**3 < 1e-300 else c + 1.0 / (eps * c**3)
+    for root, end in ((near_free, hi), (near_clamped, lo)):
+        if root is not None and abs(root - end) <= 1e-8 * end:
+            return float(root)
+    raise ExactSolutionError(f"eps = {eps!r}: root {n} of Liu (2016) eq. 33 is lost to round-off in "
+                             f"[{float(lo)!r}, {float(hi)!r}]; the exact frequencies are computed for the "
+                             "inertia ratios I_h/(ρ ℓ³) of docs/model_files.md, [1e-6, 1e6]")

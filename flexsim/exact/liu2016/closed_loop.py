@@ -10,7 +10,7 @@ from scipy.optimize import brentq
 
 from flexsim.exact.liu2016.functions import _beam, _torque_factor
 from flexsim.exact.liu2016.parameters import ConstrainedArmParameters, _check_k, _check_params
-from flexsim.exact.roots import alpha_roots, beta_roots
+from flexsim.exact.roots import ExactSolutionError, alpha_roots, beta_roots
 
 #: Modes of the truncated polynomial of eq. 51 whose roots start the Newton
 #: iterations; higher degrees are ill-conditioned (coefficients Π ω^-2 span
@@ -22,7 +22,7 @@ def _check_gains(k: float, kp: float, kd: float) -> tuple[float, float, float]:
     k = _check_k(k)
     kp, kd = float(kp), float(kd)
     if not (kp > 0 and kd > 0 and math.isfinite(kp) and math.isfinite(kd)):
-        raise ValueError(f"kp and kd must be finite and > 0 (eq. 44); got kp={kp!r}, kd={kd!r}")
+        raise ExactSolutionError(f"kp and kd must be finite and > 0 (eq. 44); got kp={kp!r}, kd={kd!r}")
     return k, kp, kd
 
 
@@ -83,9 +83,9 @@ def closed_loop_poles(params: ConstrainedArmParameters, k: float, kp: float, kd:
 
     Raises
     ------
-    RuntimeError
+    ExactSolutionError
         If Newton's method does not converge to `count` distinct poles, or the
-        argument principle counts zeros of χ it did not find.
+        argument principle counts zeros of χ it did not find (the message names the gains).
 
     Notes
     -----
@@ -135,8 +135,9 @@ def closed_loop_poles(params: ConstrainedArmParameters, k: float, kp: float, kd:
     same = np.abs(np.diff(roots)) <= 1e-9 * np.maximum(1.0, np.abs(roots[1:]))
     found = roots[np.concatenate([[True], ~same])]
     if found.size <= count:
-        raise RuntimeError(
-            f"closed_loop_poles: Newton's method converged to {found.size} distinct poles; {count + 1} are needed"
+        raise ExactSolutionError(
+            f"closed_loop_poles: at k = {k:g}, kp = {kp:g}, kd = {kd:g} Newton's method converged to {found.size} "
+            f"distinct poles of eq. 56; {count + 1} are needed (the exact poles are computed reliably for k <= 0.9)"
         )
     # none missed: the zeros of χ inside a circle through the gap above the returned poles
     # (argument principle) must be the found ones there, conjugates included
@@ -148,9 +149,10 @@ def closed_loop_poles(params: ConstrainedArmParameters, k: float, kp: float, kd:
         inside = int(np.count_nonzero(moduli < radius))
         counted = _count_zeros(k, kp, kd, radius)
         if counted != inside:
-            raise RuntimeError(
-                f"closed_loop_poles: χ has {counted} zeros in |ŝ| < {radius:.6g} but {inside} were found; "
-                "Newton's method missed some (try other gains or report this case)"
+            raise ExactSolutionError(
+                f"closed_loop_poles: at k = {k:g}, kp = {kp:g}, kd = {kd:g} χ has {counted} zeros in "
+                f"|ŝ| < {radius:.6g} but {inside} were found; Newton's method missed some (the exact poles are "
+                "computed reliably for k <= 0.9)"
             )
     return found[:count] / params.time_scale
 

@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from flexsim.exact.roots import ExactSolutionError
+
 #: Virtual-output weight and PD gains of Liu (2016) section 8 (dimensionless).
 LIU2016_GAINS: dict[str, float] = {"k": 0.7, "kp": 3.054, "kd": 1.847}
 
@@ -43,7 +45,7 @@ class ConstrainedArmParameters:
             else:
                 object.__setattr__(self, name, float(value))
         if bad:
-            raise ValueError("ConstrainedArmParameters: " + "; ".join(bad))
+            raise ExactSolutionError("ConstrainedArmParameters: " + "; ".join(bad))
 
     @property
     def eps(self) -> float:
@@ -74,6 +76,6 @@ def _check_params(params: Any) -> ConstrainedArmParameters:
 def _check_k(k: float) -> float:
     k = float(k)
     if not 0.0 <= k < 1.0:
-        raise ValueError(f"k must satisfy 0 <= k < 1; got {k!r}")
+        raise ExactSolutionError(f"k must satisfy 0 <= k < 1 (Liu 2016, eq. 34); got {k!r}")
     return k
 
