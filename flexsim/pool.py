@@ -69,6 +69,17 @@ WORKER_ENVIRONMENT = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_
 CONNECT_TIMEOUT = "10s"
 
 
+def default_jobs() -> int:
+    """Worker processes when the command line does not say (``--jobs``): the cores this process may run on.
+
+    ``os.sched_getaffinity`` where the platform has it (a container or ``taskset`` limits it), else the CPU count.
+    """
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, int(os.cpu_count() or 1))
+
+
 class blas_threads:
     """Context manager: run OpenBLAS with ``n`` threads inside, restore on exit.
 

@@ -28,6 +28,26 @@ def parse_assignments(items: list[str] | None, option: str = "--set") -> dict[st
     return out
 
 
+def add_jobs_option(parser, what: str) -> None:
+    """``--jobs N``: local worker processes for ``what``; the one default (:func:`flexsim.pool.default_jobs`) is in the help."""
+    from flexsim.pool import default_jobs  # the pool module imports nothing heavy
+
+    parser.add_argument("--jobs", type=int, metavar="N",
+                        help=f"local worker processes {what} (default: the cores this process may use, "
+                             f"{default_jobs()} here)")
+
+
+def jobs_of(args) -> int:
+    """The ``--jobs`` of ``args``, checked (>= 1), or the default (:func:`flexsim.pool.default_jobs`)."""
+    from flexsim.pool import default_jobs
+
+    if args.jobs is None:
+        return default_jobs()
+    if args.jobs < 1:
+        raise FlexsimError(f"--jobs must be >= 1; got {args.jobs}")
+    return int(args.jobs)
+
+
 def print_json(data: object) -> None:
     """Print ``data`` as JSON (numpy scalars and arrays converted)."""
     print(json.dumps(data, indent=2, default=_to_builtin))

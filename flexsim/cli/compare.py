@@ -28,6 +28,8 @@ def add_parser(sub) -> None:
     p.add_argument("-o", "--output", metavar="REPORT_DIR",
                    help="write a report directory (summary.md, figures, comparison.json); the comparison history "
                         "is kept beside it in flexsim_history.json")
+    p.add_argument("--history", metavar="PATH.json",
+                   help="comparison history to add this report to (default: flexsim_history.json beside REPORT_DIR)")
     p.add_argument("--json", action="store_true", help="print the comparison as JSON")
     p.add_argument("--effects", action="append", metavar="FILE", default=[],
                    help="Python file of user effects to load (repeatable)")
@@ -57,6 +59,8 @@ def load_inputs(args):
     """Model spec and measurement of the command line (user effect files loaded first)."""
     if getattr(args, "output", None):
         check_output_directory(args.output)  # before the work, not after it
+    if getattr(args, "history", None):
+        history.check_archive_path(args.history, getattr(args, "output", None))
     for file in args.effects:
         load_user_effects(file)
     spec = modelfile.load(args.model)
@@ -99,9 +103,9 @@ def text_summary(comparison) -> str:
     return "\n".join(lines)
 
 
-def record_history(comparison, spec, measurement_path: str, report_dir: Path, command: str):
-    """Add the comparison to the archive beside the report; return (entries, archive path)."""
-    archive = history.archive_path(report_dir)
+def record_history(comparison, spec, measurement_path: str, report_dir: Path, command: str, archive=None):
+    """Add the comparison to the archive (``--history``, default beside the report); return (entries, archive path)."""
+    archive = history.archive_path(report_dir, archive)
     entry = history.entry_of(comparison, spec.text, command, str(report_dir))
     entries = history.record(archive, measurement_path, entry)
     return entries, archive
@@ -118,7 +122,7 @@ def run(args) -> int:
     comparison, _ = compare_spec(spec, meas, refine=not args.no_refine, modes=not args.no_modes, progress=progress)
     if args.output:
         out = Path(args.output)
-        entries, archive = record_history(comparison, spec, args.measurement, out, "compare")
+        entries, archive = record_history(comparison, spec, args.measurement, out, "compare", args.history)
         path = write_compare_report(comparison, meas, out, entries, str(archive))
         progress(f"report: {path}; history: {archive} ({len(entries)} model versions)")
     if args.json:

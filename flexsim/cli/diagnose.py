@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from flexsim.cli.common import print_json
+from flexsim.cli.common import add_jobs_option, jobs_of, print_json
 from flexsim.cli.compare import Progress, load_inputs, record_history
 from flexsim.errors import FlexsimError, did_you_mean
 from flexsim.files import applied, modelfile
@@ -38,8 +38,9 @@ def add_parser(sub) -> None:
                    help="override a model parameter before diagnosing, e.g. link.EI=3.0 (as flexsim run --set)")
     p.add_argument("--no-refine", action="store_true", help="do not refine the mesh to convergence")
     p.add_argument("--no-modes", action="store_true", help="skip the identification of natural frequencies")
-    p.add_argument("--jobs", type=int, metavar="N",
-                   help="worker processes fitting candidates side by side (default: the CPU count, at most 2)")
+    add_jobs_option(p, "fitting candidates side by side")
+    p.add_argument("--history", metavar="PATH.json",
+                   help="comparison history to add the reports to (default: flexsim_history.json beside REPORT_DIR)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
 
@@ -58,10 +59,8 @@ def run(args) -> int:
         if unknown:
             raise FlexsimError(f"--candidates: unknown effect {unknown[0]!r}{did_you_mean(unknown[0], EFFECTS)}; "
                                f"known: {', '.join(sorted(EFFECTS))}")
-    if args.jobs is not None and args.jobs < 1:
-        raise FlexsimError(f"--jobs must be >= 1; got {args.jobs}")
     diagnosis = diagnose(spec, meas, names=names, refine=not args.no_refine, modes=not args.no_modes,
-                         progress=progress, workers=args.jobs)
+                         progress=progress, workers=jobs_of(args))
     applied_path = None
     if args.apply is not None:
         if diagnosis.winner is None:
@@ -76,12 +75,13 @@ def run(args) -> int:
             progress(f"wrote {target}: {spec.name} with {' + '.join(f.candidate.label for f in chosen)}")
     if args.output:
         out = Path(args.output)
-        entries, archive = record_history(diagnosis.nominal, spec, args.measurement, out, "diagnose")
+        entries, archive = record_history(diagnosis.nominal, spec, args.measurement, out, "diagnose", args.history)
         if applied_path and diagnosis.final is not None:
             applied_spec = modelfile.load(applied_path)
             diagnosis.final.model_name = applied_spec.name
             diagnosis.final.model_path = applied_path
-            entries, archive = record_history(diagnosis.final, applied_spec, args.measurement, out, "diagnose --apply")
+            entries, archive = record_history(diagnosis.final, applied_spec, args.measurement, out, "diagnose --apply",
+                                              args.history)
         path = write_diagnose_report(diagnosis, meas, out, entries, str(archive), applied_path)
         progress(f"report: {path}")
     if args.json:
@@ -112,4 +112,5 @@ def run(args) -> int:
         print(f"model with the effect: {applied_path}")
     if args.output:
         print(f"report: {Path(args.output) / 'summary.md'}")
+        print(f"history: {archive}")
     return 0

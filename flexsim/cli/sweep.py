@@ -15,9 +15,11 @@ import sys
 import time
 from pathlib import Path
 
-from flexsim.cli.common import parse_assignments
+from flexsim.cli.common import add_jobs_option, jobs_of, parse_assignments
 from flexsim.cli.modes import parse_configuration
+from flexsim.cli.run import default_output
 from flexsim.errors import FlexsimError
+from flexsim.files.output import OutputLock, check_output, is_flexsim_archive
 from flexsim.files.targets import arm_of
 from flexsim.studies import sweep as sweep_mod
 
@@ -39,9 +41,10 @@ def add_parser(sub) -> None:
     p.add_argument("--count", type=int, default=4, help="modes per point of a modal sweep (default 4)")
     p.add_argument("--mu", type=float, default=1.0, help="mu of the two-link c_alpha vectors (default 1)")
     p.add_argument("-o", "--output", help="sweep archive (default results/<target stem>-<key>.h5)")
-    p.add_argument("--jobs", type=int, help="local worker processes (default: all cores)")
+    add_jobs_option(p, "evaluating the points")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run the points on this Dask scheduler (needs dask.distributed)")
     p.add_argument("--overwrite", action="store_true", help="discard an archive at the output path that holds another sweep")
+    p.add_argument("--force", action="store_true", help="replace an existing file at -o that is not a flexsim archive")
     p.add_argument("--plot", action="append", metavar="QUANTITY", help="quantity to plot (repeatable; default J_alpha and frequencies_hz, or the channel peaks)")
     p.add_argument("--no-plot", action="store_true", help="write no figure")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -56,22 +59,30 @@ def run(args) -> int:
         overrides["mesh.elements"] = args.elements
     if args.count < 1:
         raise FlexsimError(f"--count must be >= 1; got {args.count}")
-    if args.jobs is not None and args.jobs < 1:
-        raise FlexsimError(f"--jobs must be >= 1; got {args.jobs}")
+    jobs = jobs_of(args)
     config = parse_configuration(args.config, arm_of(args.target)) if args.config else None
     sw = sweep_mod.plan(args.target, keys, values, spacing=spacing, per=args.per, overrides=overrides, config=config,
                         basis=args.basis, count=args.count, mu=args.mu)
-    out = Path(args.output) if args.output else Path("results") / f"{sw.name}.h5"
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = Path(args.output) if args.output else default_output(sw.name)
+    # the checks of every -o (directory, suffix, missing or read-only directory, a file not ours) before the work
+    replace_foreign = args.force and out.is_file() and not is_flexsim_archive(out)
+    check_output(out, "archive", force=args.force, option="-o" if args.output else "default archive")
+    if not args.no_plot:
+        check_output(out.with_suffix(".png"), "figure", option="figure of -o" if args.output else "default figure")
+    with OutputLock(out):
+        return _run(args, sw, out, jobs, overwrite=args.overwrite or replace_foreign)
+
+
+def _run(args, sw, out: Path, jobs: int, overwrite: bool) -> int:
     t0 = time.perf_counter()
 
     def progress(done: int, total: int, reused: int) -> None:
         if not args.quiet:
             print(f"  {done}/{total} points ({reused} reused)  {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
 
-    where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{args.jobs or 'all'} local core(s)"
+    where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{jobs} local core(s)"
     print(f"sweep {sw.name}: {sw.kind}, {len(sw.values)} points of {sw.label}, on {where}")
-    state = sweep_mod.run(sw, out, jobs=args.jobs, scheduler=args.scheduler, overwrite=args.overwrite, progress=progress)
+    state = sweep_mod.run(sw, out, jobs=jobs, scheduler=args.scheduler, overwrite=overwrite, progress=progress)
     print(f"archive: {out}  ({int(state.done.sum())} points, {time.perf_counter() - t0:.2f} s wall)")
     if not args.no_plot:
         # lazy: matplotlib is needed by the commands that draw only, so the others start without it

@@ -1,8 +1,8 @@
 """The comparison history: every model version compared with the same measurement, its effects and errors.
 
-The archive is one JSON file, ``flexsim_history.json``, beside the report
-directories (in the parent of ``-o REPORT_DIR``), so that the reports of
-successive model versions share it::
+The archive is one JSON file, by default ``flexsim_history.json`` beside the report
+directories (in the parent of ``-o REPORT_DIR``; ``--history PATH`` puts it elsewhere), so that the
+reports of successive model versions share it::
 
     reports/
       flexsim_history.json        <- the archive
@@ -33,16 +33,36 @@ import numpy as np
 
 from flexsim.errors import FlexsimError
 from flexsim.files import measurement as measurement_io
+from flexsim.files.output import check_output
 
 FORMAT = "flexsim.compare_history"
 VERSION = 1
 FILENAME = "flexsim_history.json"
 
 
-def archive_path(report_dir: str | os.PathLike) -> Path:
-    """The archive beside a report directory: ``<parent of report_dir>/flexsim_history.json``."""
+def archive_path(report_dir: str | os.PathLike, history: str | os.PathLike | None = None) -> Path:
+    """The archive: ``history`` when given (``--history PATH``), else ``<parent of report_dir>/flexsim_history.json``."""
+    if history is not None:
+        return Path(history).resolve()
     report_dir = Path(report_dir).resolve()
     return report_dir.parent / FILENAME
+
+
+def check_archive_path(history: str | os.PathLike, report_dir: str | os.PathLike | None) -> Path:
+    """Check, before any work, a history named by ``--history PATH``: a writable ``.json`` file that is a history or new.
+
+    Raises
+    ------
+    FlexsimError
+        No report directory (the history records reports), or the path cannot be written
+        (:func:`flexsim.files.output.check_output`), or the file there is not a comparison history.
+    """
+    if report_dir is None:
+        raise FlexsimError(f"--history {history}: the history records reports; give -o REPORT_DIR as well")
+    path = check_output(history, "json", option="--history")
+    if path.exists():
+        load(path)
+    return path
 
 
 def file_digest(path: str | os.PathLike) -> str:
