@@ -7,6 +7,7 @@ drawn with a fixed seed, so a failure is reproducible; the classes are those of 
 
 from __future__ import annotations
 
+import json
 import random
 import re
 import shutil
@@ -273,3 +274,110 @@ def test_partial_archive_on_info_export_plot(tree, capsys):
     for args in (["info", partial], ["export", partial, "-o", tree / "m.csv"], ["plot", partial, "-o", tree / "p.png"]):
         assert_one_line(*cli(args, capsys)[::2], str(partial))
 
+
+
+# --------------------------------------------------------------------------- the edges of the physical ranges
+
+def edge_models() -> list[dict[str, float]]:
+    """Liu arms at the corners of the conditioning box: inertia ratio ε = I_h/(ρℓ³) in {1e-6, 1e6} and frequency
+    scale sqrt(EI/(ρℓ⁴)) in {1e-3, 1e7} rad/s, each parameter inside its PHYSICAL_RANGES (a seeded choice of ℓ, ρ)."""
+    from flexsim.files.modelfile import PHYSICAL_RANGES
+
+    rng = random.Random(SEED)
+    inside = lambda value, unit: PHYSICAL_RANGES[unit][0] <= value <= PHYSICAL_RANGES[unit][1]  # noqa: E731
+    cases = []
+    for ratio in (1e-6, 1e6):
+        for scale in (1e-3, 1e7):
+            options = [(length, rho) for length in (1e-2, 1e-1, 1.0, 10.0) for rho in (1e-4, 1e-2, 1.0, 1e2, 1e4)
+                       if inside(scale**2 * rho * length**4, "N m^2") and inside(ratio * rho * length**3, "kg m^2")]
+            length, rho = rng.choice(options)
+            cases.append({"link.length": length, "link.mass_per_length": rho, "link.EI": scale**2 * rho * length**4,
+                          "hub.inertia": ratio * rho * length**3})
+    return cases
+
+
+@pytest.mark.parametrize("params", edge_models())
+def test_modes_at_the_edges_of_the_ranges(capsys, params):
+    """At every corner `flexsim modes` runs and its FE frequencies meet the exact roots of eq. 33.
+
+    The problem is the same in dimensionless form at every scale: 32 elements converge the first three
+    frequencies to 1e-5 (5e-6 measured at ε = 1e-6), from above (Rayleigh-Ritz) up to 1e-7 of round-off.
+    """
+    sets = [x for k, v in params.items() for x in ("--set", f"{k}={v!r}")]
+    code, out, err = cli(["modes", MODELS / "liu2016.toml", *sets, "--count", "3", "--json"], capsys)
+    assert code == 0, err
+    data = json.loads(out)
+    rel = (np.array(data["frequencies_hz"]) - data["exact_frequencies_hz"]) / np.array(data["exact_frequencies_hz"])
+    assert np.all(np.abs(rel) < 1e-5) and np.all(rel > -1e-7), rel
+
+
+@pytest.mark.parametrize("params", edge_models()[:2])
+def test_just_outside_the_ranges(capsys, params):
+    """A step of 1 % past a corner is refused in one line that names the group and its range."""
+    params = dict(params, **{"hub.inertia": params["hub.inertia"] * (0.99 if params["hub.inertia"] < 1e-3 else 1.01)})
+    sets = [x for k, v in params.items() for x in ("--set", f"{k}={v!r}")]
+    assert_one_line(*cli(["modes", MODELS / "liu2016.toml", *sets], capsys)[::2], "inertia ratio", "--set")
+
+
+@pytest.mark.parametrize("k", ["0.9999", "1.5", "-0.1"])
+def test_exact_poles_outside_their_range(tree, capsys, k):
+    """`flexsim poles` asks the exact solution for k outside [0, 0.999]: one line naming k, no traceback."""
+    path = tree / "scenarios" / "liu2016_force_regulation.toml"
+    code, _, err = cli(["poles", path, "--set", f"controller.k={k}", "--set", "solver.elements=4"], capsys)
+    err = "\n".join(line for line in err.splitlines() if ": warning: " not in line)  # k >= 0.73 is not passive
+    assert_one_line(code, err, "k")
+
+
+# --------------------------------------------------------------------------- --set values that are not TOML
+
+#: (command, file, key, text): each a value TOML cannot read, so that --set takes it as text
+SET_TEXT = [
+    ("run", "scenarios/liu2016_open_loop.toml", "solver.dt", "abc"),
+    ("run", "scenarios/liu2016_open_loop.toml", "solver.t_end", "1s"),
+    ("run", "scenarios/liu2016_open_loop.toml", "solver.elements", "eight"),
+    ("run", "scenarios/liu2016_open_loop.toml", "outputs.every", "1/2"),
+    ("run", "scenarios/liu2016_open_loop.toml", "outputs.channels", "hub_angle"),
+    ("run", "scenarios/liu2016_open_loop.toml", "inputs.hub_torque.amplitude", "0.1Nm"),
+    ("run", "scenarios/liu2016_open_loop.toml", "link.EI", "2,9"),
+    ("run", "scenarios/liu2016_force_regulation.toml", "controller.kp", "1e-3s"),
+    ("modes", "models/liu2016.toml", "link.EI", "abc"),
+    ("modes", "models/liu2016.toml", "mesh.elements", "many"),
+    ("modes", "models/damaren1998.toml", "tip2.mass", "0.5kg"),
+]
+
+
+@pytest.mark.parametrize("command,target,key,text", SET_TEXT)
+def test_set_text_that_is_not_toml(tree, capsys, command, target, key, text):
+    """One line naming --set KEY, what was expected (the check's own words) and how to write it."""
+    extra = ["-o", tree / "out.h5", "--quiet"] if command == "run" else []
+    code, _, err = cli([command, tree / target, "--set", f"{key}={text}", *extra], capsys)
+    assert_one_line(code, err, key, f"--set {key}={text} is not a TOML value", f"e.g. --set {key}=")
+    assert not (tree / "out.h5").exists()
+
+
+def test_set_text_where_text_is_expected(tree, capsys):
+    """An unknown name given as bare text gets the name check's line, without a misleading number hint."""
+    path = tree / "scenarios" / "liu2016_force_regulation.toml"
+    code, _, err = cli(["run", path, "--set", "controller.name=pasive_pd", "-o", tree / "out.h5"], capsys)
+    assert_one_line(code, err, "controller.name", "did you mean 'passive_pd'")
+    assert "TOML" not in err
+
+
+# --------------------------------------------------------------------------- sweep and history output paths
+
+def test_sweep_output_path_faults(tree, capsys):
+    """The -o faults of flexsim run, met by flexsim sweep before a point is evaluated (seeded variants)."""
+    rng = random.Random(SEED)
+    (tree / "plain.txt").write_text("not an archive")
+    (tree / "notes.hdf5").write_text("not an archive")
+    faults = [(tree, "is a directory"), (tree / "models", "is a directory"),
+              (tree / "plain.txt" / "a" / "x.h5", "regular file"),
+              (tree / "missing" / "deeper" / "x.h5", "does not exist"),
+              (tree / "notes.hdf5", "--force")]
+    faults += [(tree / f"x{suffix}", "suffix") for suffix in rng.sample([".csv", ".png", ".json", ".txt", ""], 3)]
+    sweep = ["sweep", tree / "models" / "liu2016.toml", "--vary", "link.EI", "--values", "2:3:2", "--quiet",
+             "--jobs", "1"]
+    for output, named in faults:
+        assert_one_line(*cli(sweep + ["-o", output], capsys)[::2], str(output), named)
+    assert (tree / "notes.hdf5").read_text() == "not an archive"
+    assert not list(tree.glob("*.png"))

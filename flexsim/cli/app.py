@@ -158,16 +158,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser(_requested(argv))
     args = parser.parse_args(argv)
     already_loaded = len(LOADED_FILES)
+    format_warning = warnings.formatwarning  # a warning is one line too, while the command runs
     warnings.formatwarning = lambda message, category, *rest: f"flexsim {args.command}: warning: {message}\n"
     try:
         return int(args.func(args) or 0)
     except FlexsimError as exc:
         print(f"flexsim {args.command}: error: {_with_set_hint(str(exc), args)}", file=sys.stderr)
-        return 2
-    except Exception as exc:
-        if not _is_exact_solution_error(exc):
-            raise
-        print(f"flexsim {args.command}: error: the exact solution cannot be computed here: {exc}", file=sys.stderr)
         return 2
     except SystemExit as exc:  # raised by a plugin's code while the command ran
         print(f"flexsim {args.command}: error: a plugin called SystemExit({exc.code!r}) while the command ran; "
@@ -179,7 +175,13 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # output piped into a reader that stopped early (| head)
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except Exception as exc:  # last: only an exact solution asked outside its range is a user error
+        if not _is_exact_solution_error(exc):
+            raise
+        print(f"flexsim {args.command}: error: the exact solution cannot be computed here: {exc}", file=sys.stderr)
+        return 2
     finally:
+        warnings.formatwarning = format_warning
         for kind, path, names in LOADED_FILES[already_loaded:]:  # loading a plugin file ran its code: say so
             print(f"flexsim: loaded {kind} file {path} (its code ran): {', '.join(names) or 'nothing registered'}",
                   file=sys.stderr)

@@ -72,7 +72,8 @@ def check_conditioning(arm: str, params: dict, where: str) -> None:
             value = group(params)
         except (KeyError, ZeroDivisionError, OverflowError, ValueError):
             continue
-        if not lo <= value <= hi:
+        # the ends belong to the range up to the rounding of the group's arithmetic (ε = 1e6 given as I_h = 1e6 ρℓ³)
+        if not lo * (1 - 1e-12) <= value <= hi * (1 + 1e-12):
             raise ModelFileError(located(where, None, f"the {name} is {value:.3g}, outside [{lo:g}, {hi:g}]: the "
                                          "parameters together are ill-conditioned (docs/model_files.md, Bounds)"))
 
