@@ -1,10 +1,14 @@
 """Model files: the nominal file loads; bad files exit 2 with one clear line."""
 
+import tomllib
+
+import numpy as np
 import pytest
 
 from flexsim.files import modelfile
 from flexsim.cli.app import main
 from flexsim.errors import ModelFileError
+from flexsim.model.form import _dense
 
 from conftest import MODELS
 
@@ -84,3 +88,38 @@ def test_parameters_each_or_together_out_of_bounds(overrides, fault):
     spec = modelfile.load(MODELS / "liu2016.toml")
     with pytest.raises(ModelFileError, match=fault):
         spec.with_overrides(overrides)
+
+
+def test_arm_table_declares_the_configuration():
+    """ARMS is a Registry like the plugin kinds; [configuration] is allowed where an arm declares
+    DEFAULT_CONFIGURATION, with one key per joint, and build() uses its defaults for the keys not given."""
+    from flexsim.errors import PluginError
+    from flexsim.model.arms import ARM_CONFIGURATIONS, ARMS, register
+    from flexsim.registry import Registry
+
+    assert isinstance(ARMS, Registry)
+    with pytest.raises(PluginError, match="did you mean 'two_link'"):
+        ARMS.lookup("two_lnk")
+    for arm, module in ARMS.items():
+        declared = getattr(module, "DEFAULT_CONFIGURATION", None)
+        assert (arm in ARM_CONFIGURATIONS) == (declared is not None)
+        if declared is not None:
+            assert list(ARM_CONFIGURATIONS[arm].values()) == [float(a) for a in declared]
+    damaren = (MODELS / "damaren1998.toml").read_text()
+    spec = modelfile.parse(tomllib.loads(damaren + "\n[configuration]\ntheta2 = 1.0\n"), "d.toml")
+    model = modelfile.build(spec.with_overrides({"mesh.elements": 2}))
+    reference = ARMS["two_link"].build(spec.params, 2, theta=(ARM_CONFIGURATIONS["two_link"]["theta1"], 1.0))
+    np.testing.assert_array_equal(_dense(model.K), _dense(reference.K))
+    liu = (MODELS / "liu2016.toml").read_text() + "\n[configuration]\ntheta1 = 0.1\n"
+    with pytest.raises(ModelFileError, match="not linearized about a configuration"):
+        modelfile.parse(tomllib.loads(liu), "l.toml")
+    with pytest.raises(PluginError, match="registered twice"):
+        register(_module_with_arm("two_link"))
+
+
+def _module_with_arm(key: str):
+    import types
+
+    module = types.ModuleType("other_arm")
+    module.ARM = key
+    return module

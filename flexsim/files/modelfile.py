@@ -16,14 +16,12 @@ from scipy import sparse
 
 from flexsim.errors import ModelFileError, did_you_mean, located
 from flexsim.files.toml import read_toml
-from flexsim.model.arms import ARMS
+from flexsim.model.arms import ARM_CONFIGURATIONS, ARMS
 from flexsim.model.effects import apply_effects
 from flexsim.model.form import Model
 from flexsim.registry import Parameter
 
 TOP_LEVEL_KEYS = ("arm", "name", "description", "reference", "mesh", "effects", "configuration")
-#: keys of the [configuration] table (two-link arm: the linearization point) [rad]
-CONFIGURATION_KEYS = ("theta1", "theta2")
 MESH_KEYS = ("elements",)
 #: beam elements per link the assembly accepts: the state matrix of n elements is dense,
 #: (4 n + 4)^2 float64 numbers, 0.5 GiB at this limit; converged results need 32 (docs/model_files.md)
@@ -243,19 +241,21 @@ def parse(data: dict, path: str | None = None, text: str = "") -> ModelSpec:
 
 
 def _check_configuration(table, arm: str, where: str) -> dict:
-    """The ``[configuration]`` table: joint angles [rad] (two-link arm only)."""
+    """The ``[configuration]`` table: joint angles [rad] of an arm that declares one (:data:`ARM_CONFIGURATIONS`)."""
+    keys = tuple(ARM_CONFIGURATIONS.get(arm, ()))
+    listed = ", ".join(keys) or "theta1, theta2"
     if not isinstance(table, dict):
-        raise ModelFileError(located(where, "configuration", f"must be a table [configuration] with theta1, theta2 [rad]; got {table!r}"))
+        raise ModelFileError(located(where, "configuration", f"must be a table [configuration] with {listed} [rad]; got {table!r}"))
     if not table:
         return {}
-    if arm != "two_link":
-        raise ModelFileError(located(where, "configuration", f"only the two_link arm has a configuration; arm is {arm!r}"))
-    if not isinstance(table, dict):
-        raise ModelFileError(located(where, "configuration", "must be a table with theta1, theta2 [rad]"))
+    if not keys:
+        owners = ", ".join(repr(a) for a in ARM_CONFIGURATIONS)
+        raise ModelFileError(located(where, "configuration", f"arm {arm!r} is not linearized about a configuration "
+                                     f"(only {owners} is); remove [configuration]"))
     out = {}
     for key, value in table.items():
-        if key not in CONFIGURATION_KEYS:
-            raise ModelFileError(located(where, f"configuration.{key}", f"unknown key{did_you_mean(key, CONFIGURATION_KEYS)}; allowed: theta1, theta2 [rad]"))
+        if key not in keys:
+            raise ModelFileError(located(where, f"configuration.{key}", f"unknown key{did_you_mean(key, keys)}; allowed: {listed} [rad]"))
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise ModelFileError(located(where, f"configuration.{key}", f"must be a finite number [rad]; got {value!r}"))
         out[key] = float(value)
@@ -279,8 +279,7 @@ def load(path: str | Path) -> ModelSpec:
 def build(spec: ModelSpec) -> Model:
     """Assemble the :class:`flexsim.model.form.Model` of a spec (effects applied)."""
     if spec.configuration:
-        default = ARMS[spec.arm].DEFAULT_CONFIGURATION
-        theta = (spec.configuration.get("theta1", default[0]), spec.configuration.get("theta2", default[1]))
+        theta = tuple(spec.configuration.get(key, default) for key, default in ARM_CONFIGURATIONS[spec.arm].items())
         model = ARMS[spec.arm].build(spec.params, spec.elements, theta=theta)
     else:
         model = ARMS[spec.arm].build(spec.params, spec.elements)

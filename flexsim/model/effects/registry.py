@@ -83,18 +83,5 @@ def get_effect(key) -> type:
 
 
 def load_user_effects(path: str | Path) -> list[str]:
-    """Import a user's Python file (anywhere, e.g. outside flexsim/) that registers effects.
-
-    The file is imported once per resolved path (``Registry.load_file``).
-
-    Returns
-    -------
-    list[str]
-        Registry keys the file added.
-
-    Raises
-    ------
-    PluginError
-        The file is missing, or importing it failed (the message gives the exception on one line).
-    """
+    """A user's file of effects: :meth:`flexsim.registry.Registry.load_file` of :data:`EFFECTS` (returns, raises)."""
     return EFFECTS.load_file(path)
