@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
-from flexsim.cli.common import parse_assignments, print_json
+from flexsim.cli.common import StageProgress, parse_assignments, print_json
 from flexsim.errors import FlexsimError
 from flexsim.files import history, measurement, modelfile
 from flexsim.files.measurement.data import check_comparable
@@ -41,18 +39,6 @@ def add_parser(sub) -> None:
     p.add_argument("--no-modes", action="store_true", help="skip the identification of natural frequencies")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
-
-
-class Progress:
-    """Lines of progress on stderr, with the elapsed time."""
-
-    def __init__(self, enabled: bool = True) -> None:
-        self.enabled = enabled
-        self.start = time.perf_counter()
-
-    def __call__(self, text: str) -> None:
-        if self.enabled:
-            print(f"[{time.perf_counter() - self.start:6.1f} s] {text}", file=sys.stderr, flush=True)
 
 
 def load_inputs(args):
@@ -117,7 +103,7 @@ def run(args) -> int:
     from flexsim.judge.compare import compare_spec
     from flexsim.plots.report import write_compare_report
 
-    progress = Progress(enabled=not args.quiet)
+    progress = StageProgress(enabled=not args.quiet)
     spec, meas = load_inputs(args)
     comparison, _ = compare_spec(spec, meas, refine=not args.no_refine, modes=not args.no_modes, progress=progress)
     if args.output:

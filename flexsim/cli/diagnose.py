@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from flexsim.cli.common import add_jobs_option, jobs_of, print_json
-from flexsim.cli.compare import Progress, load_inputs, record_history
+from flexsim.cli.common import StageProgress, add_jobs_option, jobs_of, print_json
+from flexsim.cli.compare import load_inputs, record_history
 from flexsim.errors import FlexsimError, did_you_mean
 from flexsim.files import applied, modelfile
 from flexsim.model.effects import EFFECTS
@@ -50,7 +50,7 @@ def run(args) -> int:
     from flexsim.judge.diagnose import applied_model_text, diagnose
     from flexsim.plots.report import write_diagnose_report
 
-    progress = Progress(enabled=not args.quiet)
+    progress = StageProgress(enabled=not args.quiet)
     spec, meas = load_inputs(args)
     names = None
     if args.candidates:
