@@ -229,3 +229,52 @@ def test_plot_command_reports_a_bad_archive(tmp_path):
     with pytest.raises(ArchiveError, match="file not found"):
         command(plot, ["plot", str(tmp_path / "missing.h5")])
     assert not (tmp_path / "missing.png").exists()
+
+
+def disturbance_result(name: str = "disturbance") -> Result:
+    """Liu's Fig. 6 run in outline: λ_d = 1 N held, θ starting 0.1 rad below θ_d and decaying back to it."""
+    length, ei = 0.9, 2.9046
+    theta_d = 1.0 * length**2 / (3 * ei)  # eq. 20: 9.296e-2 rad
+    time = np.linspace(0.0, 3.0, 301)
+    decay = np.exp(-2.0 * time) * np.cos(8.0 * time)
+    channels = {"contact_force": 1.0 - 1.07 * decay, "contact_force_reference": np.ones_like(time),
+                "hub_angle": theta_d - 0.1 * decay, "hub_torque": length * (1.0 - 3.0 * decay),
+                "virtual_contact_force": 1.0 - decay, "root_moment": 0 * time}
+    return Result(time=time, channels=channels, metadata={"name": name, "arm": "constrained_single_link"},
+                  params={"link.length": length, "link.EI": ei, "link.mass_per_length": 0.405, "hub.inertia": 0.01})
+
+
+def test_disturbance_run_has_the_panels_of_liu_fig6(tmp_path):
+    """Fig. 6: (a) λ(t), (b) θ(t), (c) τ(t), θ and τ beside their steady state θ_d = λ_d ℓ²/(3EI), τ_d = λ_d ℓ."""
+    fig = plotting.figure([disturbance_result()])
+    force, angle, torque = fig.axes
+    assert force.get_ylabel() == "contact force [N]"
+    assert angle.get_ylabel() == r"hub angle $\theta$ [rad]"
+    assert torque.get_ylabel() == r"hub torque $\tau$ [N m]"
+    assert torque.get_xlabel() == "time $t$ [s]"
+    assert force.get_shared_x_axes().joined(force, torque)
+    # (a): λ and λ_d only (Fig. 6 has no virtual force f)
+    assert [line.get_linestyle() for line in force.get_lines()] == ["-", "--"]
+    # (b), (c): the run, then its steady value as a dashed horizontal line at eq. 20
+    theta_line, theta_steady = angle.get_lines()
+    np.testing.assert_allclose(theta_steady.get_ydata(), 0.9**2 / (3 * 2.9046), rtol=1e-12)
+    np.testing.assert_allclose(torque.get_lines()[1].get_ydata(), 0.9, rtol=1e-12)
+    assert theta_steady.get_linestyle() == "--"
+    assert "-0.1 rad" in angle.get_title()
+    labels = legend_labels(fig)
+    assert labels[0] == "disturbance"
+    assert r"$\theta_d = \lambda_d \ell^2/(3EI)$  steady state (eq. 20)" in labels
+    assert_png(plotting.plot_archives([archive.load(archive.write(disturbance_result(), tmp_path / "d.h5"))],
+                                      tmp_path / "d.png"))
+
+
+def test_force_regulation_from_rest_keeps_fig5():
+    """A run from rest, or with a varying λ_d, is Fig. 5's regulation: not the disturbance layout."""
+    run = disturbance_result()
+    from_rest = Result(time=run.time, channels={**run.channels, "hub_angle": run.channels["hub_angle"] - run.channels["hub_angle"][0]},
+                       metadata=run.metadata, params=run.params)
+    varying = Result(time=run.time, channels={**run.channels, "contact_force_reference": 1 - np.exp(-run.time)},
+                     metadata=run.metadata, params=run.params)
+    for result in (from_rest, varying):
+        force, _, _ = plotting.figure([result]).axes
+        assert len(force.get_lines()) == 3  # λ, λ_d, f: the Fig. 5 panel

@@ -6,10 +6,13 @@ global backend alone.
 
 Layouts (:data:`LAYOUTS`):
 
-* ``constrained_single_link``: the stacked panels of Liu (2016), Figs 5-6, on
+* ``constrained_single_link``: the stacked panels of Liu (2016), Fig. 5, on
   a shared time axis: (a) contact force λ [N] with the reference λ_d and the
   virtual contact force f beside it when present, (b) hub angle θ [rad],
-  (c) hub torque τ [N m].
+  (c) hub torque τ [N m]. A disturbance-rejection run (λ_d held constant, the
+  run started away from rest) gets Fig. 6 instead (:data:`LIU_DISTURBANCE`):
+  λ beside λ_d, and θ and τ beside their steady values θ_d = λ_d ℓ²/(3EI) and
+  τ_d = λ_d ℓ (eq. 20), with the disturbance Δθ = θ(0) − θ_d.
 * ``two_link``: the quantities of Damaren (1998), Figs 7-8: (a) end-effector
   tracking error |ρ − ρ_d| [m] against time, (b) the tip path in the plane
   against the desired one [m], (c) joint rates θ_1', θ_2' [rad/s]. The desired
@@ -51,7 +54,7 @@ from flexsim.files.measurement import Measurement
 from flexsim.plots import tracking
 from flexsim.result import CHANNEL_UNITS, Result
 
-__all__ = ["FORMATS", "LAYOUTS", "Panel", "figure", "panels_from", "plot_archives", "plot_result", "save"]
+__all__ = ["FORMATS", "LAYOUTS", "LIU_DISTURBANCE", "Panel", "figure", "panels_from", "plot_archives", "plot_result", "save"]
 
 #: Line styles of the signals of one panel, in order.
 LINE_STYLES = ("-", "--", ":", "-.")
@@ -74,7 +77,9 @@ class Panel:
         the label names the signal's role, e.g. ``"λ_d  reference"``.
     kind
         ``"time"`` (channels against time), ``"tip_error"`` (|ρ − ρ_d| [m]
-        against time) or ``"tip_path"`` (tip_y against tip_x [m]).
+        against time), ``"tip_path"`` (tip_y against tip_x [m]) or
+        ``"steady_state"`` (the first channel against time beside its steady
+        value under the constant λ_d, Liu 2016 eq. 20: the second entry names it).
     """
 
     quantity: str
@@ -101,6 +106,25 @@ LAYOUTS: dict[str, tuple[Panel, ...]] = {
         Panel("joint rate", (("joint_rate_1", r"$\dot\theta_1$  joint 1"), ("joint_rate_2", r"$\dot\theta_2$  joint 2"))),
     ),
 }
+
+
+#: Liu (2016), Fig. 6, disturbance rejection: (a) λ(t); (b) θ(t); (c) τ(t), each beside the steady state under the
+#: constant λ_d that the run was perturbed from: θ_d = λ_d ℓ²/(3EI) and τ_d = λ_d ℓ (eq. 20). Chosen instead of the
+#: Fig. 5 layout when every run holds λ_d constant and does not start from rest (:func:`_steady_force`).
+LIU_DISTURBANCE: tuple[Panel, ...] = (
+    Panel("contact force", (
+        ("contact_force", r"$\lambda$  contact force"),
+        ("contact_force_reference", r"$\lambda_d$  desired contact force"),
+    )),
+    Panel(r"hub angle $\theta$", (
+        ("hub_angle", r"$\theta$"),
+        ("hub_angle_steady", r"$\theta_d = \lambda_d \ell^2/(3EI)$  steady state (eq. 20)"),
+    ), kind="steady_state"),
+    Panel(r"hub torque $\tau$", (
+        ("hub_torque", r"$\tau$"),
+        ("hub_torque_steady", r"$\tau_d = \lambda_d \ell$  steady state (eq. 20)"),
+    ), kind="steady_state"),
+)
 
 
 @dataclass(frozen=True)
@@ -152,7 +176,52 @@ def _generic_layout(runs: Sequence[_Run]) -> tuple[Panel, ...]:
     return tuple(Panel(name.replace("_", " "), ((name, name),)) for name in names)
 
 
+def _steady_force(run: _Run) -> float | None:
+    """λ_d [N] of a disturbance-rejection run (Liu 2016, Fig. 6), else None.
+
+    Such a run holds ``contact_force_reference`` constant and starts away from rest (θ(0) ≠ 0: perturbed from
+    the steady state); the force regulation of Fig. 5 starts from rest and its λ_d varies.
+    """
+    ref, angle = run.channels.get("contact_force_reference"), run.channels.get("hub_angle")
+    if run.arm != "constrained_single_link" or ref is None or angle is None or len(ref) == 0:
+        return None
+    if not all(isinstance(run.params.get(k), (int, float)) for k in ("link.length", "link.EI")):
+        return None
+    ref = np.asarray(ref, dtype=float)
+    constant = np.ptp(ref) <= 1e-9 * max(1.0, float(np.max(np.abs(ref))))
+    return float(ref[0]) if constant and abs(float(angle[0])) > 0 else None
+
+
+def _steady_values(run: _Run) -> dict[str, float]:
+    """θ_d [rad] and τ_d [N m] of the steady state under λ_d (Liu 2016, eq. 20: θ = λℓ²/(3EI), τ = λℓ)."""
+    force = _steady_force(run)
+    if force is None:
+        return {}
+    length, ei = float(run.params["link.length"]), float(run.params["link.EI"])
+    return {"hub_angle_steady": force * length**2 / (3.0 * ei), "hub_torque_steady": force * length}
+
+
+def _draw_steady_state(ax, runs: Sequence[_Run], panel: Panel, styles: dict[str, str]) -> bool:
+    (name, label), (steady_name, steady_label) = panel.channels
+    drawn = False
+    for k, run in enumerate(runs):
+        if name not in run.channels:
+            continue
+        ax.plot(run.time, run.channels[name], color=f"C{k % 10}", linestyle=LINE_STYLES[0], linewidth=1.2)
+        drawn = True
+        steady = _steady_values(run).get(steady_name)
+        if steady is not None:
+            ax.axhline(steady, color=f"C{k % 10}", linestyle=LINE_STYLES[1], linewidth=1.0)
+            styles.setdefault(steady_label, LINE_STYLES[1])
+    if drawn and name == "hub_angle" and len(runs) == 1 and "hub_angle_steady" in _steady_values(runs[0]):
+        offset = float(runs[0].channels[name][0]) - _steady_values(runs[0])["hub_angle_steady"]
+        ax.set_title(rf"disturbance $\Delta\theta = \theta(0) - \theta_d$ = {offset:.4g} rad", fontsize="small")
+    return drawn
+
+
 def _layout(runs: Sequence[_Run]) -> tuple[Panel, ...]:
+    if runs and all(_steady_force(run) is not None for run in runs):
+        return LIU_DISTURBANCE
     arms = {run.arm for run in runs}
     if len(arms) == 1 and (arm := arms.pop()) in LAYOUTS:
         return LAYOUTS[arm]
@@ -188,7 +257,7 @@ def panels_from(spec: Sequence[str], known: Sequence[str]) -> tuple[Panel, ...]:
 
 def _unit(runs: Sequence[_Run], panel: Panel) -> str:
     """Unit of a panel's channels, from the first run that has one (else the known unit)."""
-    if panel.kind != "time":
+    if panel.kind in ("tip_error", "tip_path"):
         return "m"
     for name, _ in panel.channels:
         for run in runs:
@@ -309,6 +378,8 @@ def figure(archives: Sequence[Archive | Result | Measurement | str | os.PathLike
             drawn = _draw_tip_error(ax, runs)
         elif panel.kind == "tip_path":
             drawn = _draw_tip_path(ax, runs, panel, styles)
+        elif panel.kind == "steady_state":
+            drawn = _draw_steady_state(ax, runs, panel, styles)
         else:
             drawn = _draw_time(ax, runs, panel, styles)
         unit = _unit(runs, panel)
