@@ -355,6 +355,35 @@ def test_set_text_that_is_not_toml(tree, capsys, command, target, key, text):
     assert not (tree / "out.h5").exists()
 
 
+#: (command, file, key, TOML value of the wrong kind, the kind the hint names)
+SET_KINDS = [
+    ("run", "scenarios/liu2016_open_loop.toml", "solver.dt", "true", "a number"),
+    ("run", "scenarios/liu2016_open_loop.toml", "solver.dt", '"0.001"', "a number"),
+    ("run", "scenarios/liu2016_open_loop.toml", "solver.t_end", "[1.0]", "a number"),
+    ("run", "scenarios/liu2016_open_loop.toml", "outputs.channels", '"hub_angle"', "an array"),
+    ("run", "scenarios/liu2016_open_loop.toml", "outputs.every", "2.5", "a whole number"),
+    ("modes", "models/liu2016.toml", "mesh.elements", "1.5", "a whole number"),
+    ("modes", "models/liu2016.toml", "hub.inertia", "false", "a number"),
+]
+
+
+@pytest.mark.parametrize("command,target,key,value,kind", SET_KINDS)
+def test_set_value_of_the_wrong_kind(tree, capsys, command, target, key, value, kind):
+    """A TOML value of the wrong kind (a boolean, a quoted number, ...): the line names it and shows the right one."""
+    extra = ["-o", tree / "out.h5", "--quiet"] if command == "run" else []
+    code, _, err = cli([command, tree / target, "--set", f"{key}={value}", *extra], capsys)
+    assert_one_line(code, err, f"--set {key}={value} is a TOML", f"{kind} is written", f"e.g. --set {key}=")
+
+
+def test_set_value_of_the_right_kind_out_of_range(tree, capsys):
+    """A number where a number is wanted, but out of range: the check's own line, no hint about writing numbers."""
+    path = tree / "scenarios" / "liu2016_open_loop.toml"
+    for value in ("0", "-1", "1.5"):  # not > 0; not > 0; does not divide t_end
+        code, _, err = cli(["run", path, "--set", f"solver.dt={value}", "-o", tree / "out.h5"], capsys)
+        assert_one_line(code, err, "solver.dt")
+        assert "is written" not in err
+
+
 def test_set_text_where_text_is_expected(tree, capsys):
     """An unknown name given as bare text gets the name check's line, without a misleading number hint."""
     path = tree / "scenarios" / "liu2016_force_regulation.toml"

@@ -108,36 +108,51 @@ def _is_exact_solution_error(exc: BaseException) -> bool:
 
 
 def _with_set_hint(message: str, args: argparse.Namespace) -> str:
-    """``message``, with a hint for each ``--set KEY=TEXT`` it names whose TEXT is not a TOML value.
+    """``message``, with a hint for each ``--set KEY=TEXT`` it names whose value is not of the kind the check wanted.
 
-    ``--set`` reads its values as TOML; text that is not TOML (``solver.dt=abc``, ``solver.dt=1e-3s``)
-    is taken as a string, which the checks then refuse as not a number. The hint says how numbers and
-    text are written.
+    ``--set`` reads its values as TOML; text that is not TOML (``solver.dt=abc``, ``solver.dt=1e-3s``) is
+    taken as a string, so that bare names work (``controller.name=hub_pd``). Where the check then wanted a
+    number, a whole number or an array (its message says so before "got"), and the value is not one (that
+    text, a TOML string, a boolean, ...), the hint says how one is written, with an example.
     """
     hints = []
-    for key, text in _unparsed_assignments(getattr(args, "set", None)):
+    for key, text, value in _assignments(getattr(args, "set", None)):
         group, _, last = key.rpartition(".")
         named = key in message or (group and f"{group}: {last}" in message)
-        example = _example(key, text, message)
-        if key and named and example:
-            hints.append(f"--set {key}={text} is not a TOML value, so it was read as the text {text!r}; {example}")
+        example = _example(key, text, value, message)
+        if not (key and named and example):
+            continue
+        read = (f"is not a TOML value, so it was read as the text {text!r}" if value is _NOT_TOML
+                else f"is a TOML {_TOML_KINDS.get(type(value), type(value).__name__)}")
+        hints.append(f"--set {key}={text} {read}; {example}")
     return message if not hints else f"{message} ({'; '.join(hints)})"
 
 
-def _example(key: str, text: str, message: str) -> str | None:
-    """How to write the value the check in ``message`` expected (a TOML array, number or whole number); None for text."""
+#: the value of a --set text that is not TOML (it is then used as a string)
+_NOT_TOML = object()
+_TOML_KINDS = {str: "string", bool: "boolean", int: "integer", float: "float", list: "array", dict: "table"}
+
+
+def _example(key: str, text: str, value: object, message: str) -> str | None:
+    """How to write the value the check in ``message`` expected, when ``value`` is not of that kind; else None."""
+    if "got" not in message:  # not a check of the value's kind (those quote what they got)
+        return None
     expected = message.split("got")[0]
+    shown = text.strip("\"'") or "hub_angle"
     if re.search(r"\b(array|list)\b", expected):
-        return f"an array is written in brackets, e.g. --set {key}='[\"{text}\"]'"
-    if re.search(r"\b(number|float)\b", expected) and "whole number" not in expected:
-        return f"a number is written bare, e.g. --set {key}=0.001"
-    if re.search(r"\b(whole number|int|integer)\b", expected):
-        return f"a whole number is written bare, e.g. --set {key}=8"
-    return None  # text was expected, and text it was
+        if not isinstance(value, list):
+            return f"an array is written in brackets, e.g. --set {key}='[\"{shown}\"]'"
+    elif re.search(r"\b(number|float)\b", expected) and "whole number" not in expected:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return f"a number is written bare, e.g. --set {key}=0.001"
+    elif re.search(r"\b(whole number|int|integer)\b", expected):
+        if isinstance(value, bool) or not isinstance(value, int):
+            return f"a whole number is written bare, e.g. --set {key}=8"
+    return None  # text was expected, or the kind was right and the value is wrong (the check says why)
 
 
-def _unparsed_assignments(items) -> list[tuple[str, str]]:
-    """(key, text) of the ``KEY=TEXT`` items whose TEXT does not parse as a TOML value."""
+def _assignments(items) -> list[tuple[str, str, object]]:
+    """(key, text, TOML value or :data:`_NOT_TOML`) of the ``KEY=TEXT`` items of ``--set``."""
     import tomllib  # small, and needed only on the way out of an error
 
     out = []
@@ -146,9 +161,10 @@ def _unparsed_assignments(items) -> list[tuple[str, str]]:
             continue
         key, text = (part.strip() for part in item.split("=", 1))
         try:
-            tomllib.loads(f"v = {text}")
+            value = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
-            out.append((key, text))
+            value = _NOT_TOML
+        out.append((key, text, value))
     return out
 
 
