@@ -394,19 +394,28 @@ def test_set_text_where_text_is_expected(tree, capsys):
 
 # --------------------------------------------------------------------------- sweep and history output paths
 
-def test_sweep_output_path_faults(tree, capsys):
-    """The -o faults of flexsim run, met by flexsim sweep before a point is evaluated (seeded variants)."""
+def test_sweep_output_path_faults(tree, capsys, shared):
+    """The -o faults of flexsim run, met by flexsim sweep before a point is evaluated (seeded variants); a run
+    archive or a measurement at -o is not a sweep for --overwrite to discard: it needs --force."""
+    from flexsim.files import archive
+    from flexsim.result import Result
+
     rng = random.Random(SEED)
     (tree / "plain.txt").write_text("not an archive")
     (tree / "notes.hdf5").write_text("not an archive")
+    archive.write(Result(time=np.linspace(0, 1, 3), channels={"hub_angle": np.zeros(3)},
+                         metadata={"name": "run", "arm": "constrained_single_link"}), tree / "run.h5")
+    shutil.copyfile(shared / "data" / "example_damped.h5", tree / "measured.h5")
     faults = [(tree, "is a directory"), (tree / "models", "is a directory"),
               (tree / "plain.txt" / "a" / "x.h5", "regular file"),
               (tree / "missing" / "deeper" / "x.h5", "does not exist"),
-              (tree / "notes.hdf5", "--force")]
+              (tree / "notes.hdf5", "--force"), (tree / "run.h5", "--force"), (tree / "measured.h5", "--force")]
     faults += [(tree / f"x{suffix}", "suffix") for suffix in rng.sample([".csv", ".png", ".json", ".txt", ""], 3)]
     sweep = ["sweep", tree / "models" / "liu2016.toml", "--vary", "link.EI", "--values", "2:3:2", "--quiet",
              "--jobs", "1"]
     for output, named in faults:
         assert_one_line(*cli(sweep + ["-o", output], capsys)[::2], str(output), named)
+        if output.name in ("run.h5", "measured.h5"):  # --overwrite discards other sweeps only
+            assert_one_line(*cli(sweep + ["-o", output, "--overwrite"], capsys)[::2], str(output), named)
     assert (tree / "notes.hdf5").read_text() == "not an archive"
     assert not list(tree.glob("*.png"))

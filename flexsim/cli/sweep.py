@@ -18,8 +18,9 @@ from pathlib import Path
 from flexsim.cli.common import add_jobs_option, jobs_of, parse_assignments
 from flexsim.cli.modes import parse_configuration
 from flexsim.cli.run import default_output
-from flexsim.errors import FlexsimError
-from flexsim.files.output import OutputLock, check_output, is_flexsim_archive
+from flexsim.errors import FlexsimError, located
+from flexsim.files.kinds import KINDS, file_kind
+from flexsim.files.output import OutputLock, check_output
 from flexsim.files.targets import arm_of
 from flexsim.studies import sweep as sweep_mod
 
@@ -64,9 +65,14 @@ def run(args) -> int:
     sw = sweep_mod.plan(args.target, keys, values, spacing=spacing, per=args.per, overrides=overrides, config=config,
                         basis=args.basis, count=args.count, mu=args.mu)
     out = Path(args.output) if args.output else default_output(sw.name)
+    option = "-o" if args.output else "default archive"
     # the checks of every -o (directory, suffix, missing or read-only directory, a file not ours) before the work
-    replace_foreign = args.force and out.is_file() and not is_flexsim_archive(out)
-    check_output(out, "archive", force=args.force, option="-o" if args.output else "default archive")
+    check_output(out, "archive", force=args.force, option=option)
+    kind = file_kind(out) if out.is_file() else "sweep"  # what a file there holds; --overwrite replaces sweeps only
+    if kind in ("archive", "measurement") and not args.force:
+        raise FlexsimError(located(f"{option} {out}", None, f"is {KINDS[kind]}, not a sweep archive; refusing to "
+                                   "replace it (give --force to replace it, or choose another path)"))
+    replace_foreign = args.force and kind != "sweep"
     if not args.no_plot:
         check_output(out.with_suffix(".png"), "figure", option="figure of -o" if args.output else "default figure")
     with OutputLock(out):
