@@ -319,9 +319,10 @@ def test_just_outside_the_ranges(capsys, params):
     assert_one_line(*cli(["modes", MODELS / "liu2016.toml", *sets], capsys)[::2], "inertia ratio", "--set")
 
 
-@pytest.mark.parametrize("k", ["0.9999", "1.5", "-0.1"])
+@pytest.mark.parametrize("k", ["0.85", "0.9999", "1.5", "-0.1"])
 def test_exact_poles_outside_their_range(tree, capsys, k):
-    """`flexsim poles` asks the exact solution for k outside [0, 0.999]: one line naming k, no traceback."""
+    """`flexsim poles` asks the exact solution where it is not computed (k past passivity, k >= 0.999, k < 0): one
+    line naming k, no traceback."""
     path = tree / "scenarios" / "liu2016_force_regulation.toml"
     code, _, err = cli(["poles", path, "--set", f"controller.k={k}", "--set", "solver.elements=4"], capsys)
     err = "\n".join(line for line in err.splitlines() if ": warning: " not in line)  # k >= 0.73 is not passive

@@ -137,7 +137,8 @@ def closed_loop_poles(params: ConstrainedArmParameters, k: float, kp: float, kd:
     if found.size <= count:
         raise ExactSolutionError(
             f"closed_loop_poles: at k = {k:g}, kp = {kp:g}, kd = {kd:g} Newton's method converged to {found.size} "
-            f"distinct poles of eq. 56; {count + 1} are needed (the exact poles are computed reliably for k <= 0.9)"
+            f"distinct poles of eq. 56; {count + 1} are needed (they are found in the passive range k < 0.730 of "
+            "Liu 2016, sec. 6, and were checked up to k = 0.75)"
         )
     # none missed: the zeros of χ inside a circle through the gap above the returned poles
     # (argument principle) must be the found ones there, conjugates included
@@ -151,8 +152,8 @@ def closed_loop_poles(params: ConstrainedArmParameters, k: float, kp: float, kd:
         if counted != inside:
             raise ExactSolutionError(
                 f"closed_loop_poles: at k = {k:g}, kp = {kp:g}, kd = {kd:g} χ has {counted} zeros in "
-                f"|ŝ| < {radius:.6g} but {inside} were found; Newton's method missed some (the exact poles are "
-                "computed reliably for k <= 0.9)"
+                f"|ŝ| < {radius:.6g} but {inside} were found; Newton's method missed some (they are found in the passive "
+                "range k < 0.730 of Liu 2016, sec. 6, and were checked up to k = 0.75)"
             )
     return found[:count] / params.time_scale
 
