@@ -29,6 +29,8 @@ API
     started are cancelled when the iterator is closed or raises.
 ``pool.close()``, or ``with Pool(...) as pool:``
     Cancels what has not started, waits for the rest, stops the workers (closes the Dask client).
+:func:`default_jobs` ``()``
+    The one default of ``--jobs`` (every command that has it): the cores this process may run on.
 
 ``fn`` and its arguments cross processes: module-level functions and picklable data.
 
