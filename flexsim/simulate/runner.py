@@ -31,9 +31,7 @@ from flexsim.model.form import Model
 from flexsim.result import Result
 from flexsim.simulate.driver import input_function, simulate, stop_at_nonfinite
 from flexsim.simulate.initial import InitialState, initial_state
-
-#: integrator options a scenario's ``[solver]`` table may carry
-INTEGRATOR_OPTIONS = ("beta", "gamma", "spectral_radius")
+from flexsim.simulate.integrators import get_integrator
 
 
 @dataclass(frozen=True)
@@ -139,7 +137,9 @@ def resolve(sc: scenario_mod.Scenario) -> ResolvedScenario:
     return ResolvedScenario(
         arm=sc.model.arm, params=dict(sc.model.params), elements=int(sc.model.elements), plant=plant, model=model, signals=signals, controller=controller, controller_info=info, initial=initial,
         backend=backend, integrator=solver["integrator"], dt=float(solver["dt"]), t_end=float(solver["t_end"]),
-        integrator_options={k: solver[k] for k in INTEGRATOR_OPTIONS if k in solver},
+        # the options are the integrator's own ``parameters`` declarations (checked by files/scenario.py)
+        integrator_options={p.name: solver[p.name] for p in getattr(get_integrator(solver["integrator"]), "parameters", ())
+                            if p.name in solver},
         backend_options=backend_options, output_every=int(sc.outputs.get("every", 1)),
         channels=sc.outputs.get("channels"), keep_states=bool(sc.outputs.get("fields", False)),
         provenance={
