@@ -52,7 +52,7 @@ def test_modal_recurrence_declines_a_jordan_block():
     assert ModalRecurrence.of(P, np.zeros((2, 1)), np.zeros((2, 1))) is None
 
 
-def test_modal_newmark_is_closer_to_an_extended_precision_reference_than_the_dense_product(monkeypatch):
+def test_modal_newmark_is_closer_to_an_extended_precision_reference_than_the_block_recurrence(monkeypatch):
     """The same Newmark recurrence in 80-bit arithmetic is the reference of both float64 paths."""
     _, model = _liu(8)
     tau = smooth_torque()
@@ -71,10 +71,10 @@ def test_modal_newmark_is_closer_to_an_extended_precision_reference_than_the_den
     modal = Newmark(model, h, r)
     modal.run(n * h)
     assert modal.stats["linear_path"] == "modal"
-    monkeypatch.setattr(newmark.NewmarkFamily, "_modal", lambda *a, **k: None)
+    monkeypatch.setattr(newmark.NewmarkFamily, "_modal", lambda *a, **k: (None, None))
     dense = Newmark(model, h, r)
     dense.run(n * h)
-    assert dense.stats["linear_path"] == "dense"
+    assert dense.stats["linear_path"] == "blocks"
     err = {name: np.abs(E @ run.state - ref).max() / np.abs(ref).max()
            for name, run in (("modal", modal), ("dense", dense))}
     assert err["modal"] <= max(err["dense"], 1e-12), err

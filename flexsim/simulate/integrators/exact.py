@@ -18,10 +18,11 @@ Numerica 19, 2010, 209-286). So there is no time-step error for inputs
 polynomial of degree d over each step, and an O(h^{d+1}) error of the
 interpolation for smooth ones (``order``).
 The states are scaled to energy coordinates and balanced before the
-eigen-decomposition (:mod:`flexsim.simulate.integrators.modal`); when the
-eigenvectors stay ill-conditioned (a rigid-body mode's Jordan block) the
-dense transition matrices of :func:`flexsim.linear.discretize.discretize` are
-applied step by step instead.
+eigen-decomposition (:mod:`flexsim.simulate.integrators.modal`); a model
+without energy coordinates (a closed loop, a rigid-body mode) or with
+ill-conditioned eigenvectors is stepped with the dense transition matrices of
+:func:`flexsim.linear.discretize.phi_inputs` in blocks of steps
+(:mod:`flexsim.simulate.integrators.blocks`), also O(n) per step.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from flexsim.linear.statespace import state_space
 from flexsim.model.form import Model
 from flexsim.result import Result
 from flexsim.simulate.integrators.base import InputFunction, initial_coordinates, register_integrator
+from flexsim.simulate.integrators.blocks import block_recurrence
 from flexsim.simulate.integrators.modal import ModalRecurrence, balanced, energy_coordinates
 
 #: |z| below which the φ-functions are summed as series (their recursion cancels)
@@ -127,13 +129,17 @@ class Exact:
         wall0 = _time.perf_counter()
         self.recurrence = self._diagonalize()
         self.stats["setup_time"] = _time.perf_counter() - wall0
-        self.stats["linear_path"] = "modal" if self.recurrence is not None else "dense"
+        self.stats["linear_path"] = "modal" if self.recurrence is not None else "blocks"
 
     def _diagonalize(self):
-        """(ModalRecurrence, T, Tinv) in scaled coordinates ξ = Tinv x, or None."""
+        """(ModalRecurrence, T, Tinv) in scaled coordinates ξ = Tinv x, or None (no energy coordinates, or
+        ill-conditioned eigenvectors: as for Newmark, :meth:`NewmarkFamily._modal`)."""
         ss, b = self.ss, self.model.block
         Z, n1 = ss.Z, ss.n1
-        S, Sinv = energy_coordinates(Z.T @ b("M") @ Z, Z.T @ b("K") @ Z, n1)
+        energy = energy_coordinates(Z.T @ b("M") @ Z, Z.T @ b("K") @ Z, n1)
+        if energy is None:
+            return None
+        S, Sinv = energy
         A = S @ ss.A @ Sinv
         d = balanced(A)
         A = A * d[None, :] / d[:, None]
@@ -217,8 +223,11 @@ class Exact:
             if X is not None:
                 X, x = (X if out is not None else X @ T.T), T @ x
         else:
-            out = None
-            X, x = self._run_dense(n_steps, R, output_every, progress)
+            out = None if keep_states else self.ss.C[rows]
+            try:
+                X, x = self._run_dense(n_steps, R, output_every, progress, out)
+            except FloatingPointError:
+                X = None
         if X is None or not np.all(np.isfinite(X)):
             self.status = "failed"
             self.message = "non-finite state: the model grows without bound"
@@ -244,21 +253,16 @@ class Exact:
             metadata={"stats": dict(self.stats)}, states=saved,
         )
 
-    def _run_dense(self, n_steps, R, every, progress):
+    def _run_dense(self, n_steps, R, every, progress, out=None):
+        """The dense transition in blocks of steps (:mod:`~flexsim.simulate.integrators.blocks`): O(n) per step.
+
+        Returns the outputs ``out`` @ x (or the states when ``out`` is None) at the output steps, and the last state.
+        """
         Phi, N = self.transition()
-        W = R[:-1] @ N[0].T
-        if self.degree:
-            W += R[1:] @ N[-1].T
-        for Ni, Ri in zip(N[1:-1], self._samples(self.t + self.h * np.arange(n_steps))):
-            W += Ri @ Ni.T
-        x = self.x.copy()
-        out = [x]
-        last = _time.perf_counter()
-        for k in range(n_steps):
-            x = Phi @ x + W[k]
-            if (k + 1) % every == 0:
-                out.append(x)
-            if progress is not None and _time.perf_counter() - last > 0.5:
-                progress((k + 1) / n_steps, self.t + (k + 1) * self.h)
-                last = _time.perf_counter()
-        return np.array(out), x
+        inputs = [R[:-1], *self._samples(self.t + self.h * np.arange(n_steps))] + ([R[1:]] if self.degree else [])
+        Q = np.hstack(N if self.degree else N[:1])
+        C = np.eye(Phi.shape[0]) if out is None else out
+        X, x = block_recurrence(Phi, Q, np.hstack(inputs), self.x, C, every)
+        if progress is not None:
+            progress(1.0, self.t + n_steps * self.h)
+        return X, x

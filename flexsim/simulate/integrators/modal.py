@@ -142,22 +142,21 @@ class ModalRecurrence:
         return ((xi * self.weight) @ Vout.T).real, ((state * self.weight) @ self.V.T).real
 
 
-def energy_coordinates(Mr: np.ndarray, Kr: np.ndarray, n1: int) -> tuple[np.ndarray, np.ndarray]:
+def energy_coordinates(Mr: np.ndarray, Kr: np.ndarray, n1: int) -> tuple[np.ndarray, np.ndarray] | None:
     """(S, S⁻¹) of the energy coordinates (p̃, ṽ, z) = S (p, p', z): p̃ = U_K p, ṽ = U_M p', K = U_Kᵀ U_K.
 
     In these coordinates the free vibration of an undamped model is a rotation
     (|ξ|² is twice its energy), so its modal basis is orthonormal, cond(V) = 1.
-    When M or K is not symmetric positive definite (a rigid-body mode, a
-    closed loop), S = I.
+    None when M or K is not symmetric positive definite (a rigid-body mode, a
+    closed loop): then there is no energy norm to make the modes orthogonal.
     """
-    eye = np.eye(2 * Mr.shape[0] + n1)
     if not (_symmetric(Mr) and _symmetric(Kr)):
-        return eye, eye
+        return None
     try:
         S = la.block_diag(la.cholesky(Kr), la.cholesky(Mr), np.eye(n1))
     except la.LinAlgError:
-        return eye, eye
-    return S, la.solve_triangular(S, eye)
+        return None
+    return S, la.solve_triangular(S, np.eye(S.shape[0]))
 
 
 def balanced(P: np.ndarray) -> np.ndarray:

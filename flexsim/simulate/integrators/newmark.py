@@ -46,6 +46,7 @@ from flexsim.model.form import Model
 from flexsim.registry import Parameter
 from flexsim.result import Result
 from flexsim.simulate.integrators.base import InputFunction, initial_coordinates, register_integrator
+from flexsim.simulate.integrators.blocks import block_recurrence
 from flexsim.simulate.integrators.modal import ModalRecurrence, balanced, energy_coordinates
 
 #: progress(fraction_done, t) is called about twice a second on long runs
@@ -416,10 +417,10 @@ class NewmarkFamily:
             P, Q0, Q1 = E @ P @ L, E @ (P @ L_r + Q0), E @ Q1
             lift = (L, L_r, E)
         s0 = self.state.copy() if lift is None else lift[2] @ self.state
-        modal = self._modal(P, Q0, Q1, lifted=lift is not None)
+        modal, rho = self._modal(P, Q0, Q1, lifted=lift is not None)
         if modal is not None:
             rec, T, Tinv = modal
-            self._check_stable(P, rec.spectral_radius)
+            self._check_stable(P, rho)
             wall1 = _time.perf_counter()
             # the outputs read x = T ξ (lifted: the full state L x + L_r r) through ``project``
             out = None
@@ -437,15 +438,17 @@ class NewmarkFamily:
             if progress is not None:
                 progress(1.0, self.t + n_steps * self.h)
         else:
-            self._check_stable(P)
+            self._check_stable(P, rho)
             wall1 = _time.perf_counter()
-            X, s = self._dense_recurrence(P, Q0, Q1, s0, n_steps, R, every, progress)
-            self.stats["linear_path"] = "dense"
+            X, s = self._block_recurrence(P, Q0, Q1, s0, R, every, project, lift)
+            self.stats["linear_path"] = "blocks"
+            if progress is not None:
+                progress(1.0, self.t + n_steps * self.h)
         # setup: step matrices, lifting, eigen-decomposition (O(n³) once); stepping: the recurrence
         self.stats["setup_time"] = wall1 - wall0
         self.stats["stepping_time"] = _time.perf_counter() - wall1
         Rk = R[::every][: X.shape[0]]
-        if modal is not None and project is not None:
+        if project is not None:
             states[:] = X if lift is None else X + Rk @ (project @ lift[1]).T
         else:
             full = X if lift is None else X @ lift[0].T + Rk @ lift[1].T
@@ -459,16 +462,22 @@ class NewmarkFamily:
         self.stats["steps"] += n_steps
 
     def _modal(self, P, Q0, Q1, lifted: bool):
-        """(ModalRecurrence, T, Tinv) of the step map in coordinates ξ = Tinv x, x = T ξ; or None (dense path).
+        """((ModalRecurrence, T, Tinv) or None, spectral radius of P or None), in coordinates ξ = Tinv x, x = T ξ.
 
         With the lifting, x = (q, v, z) and every step leaves G q = G v = 0, so
         x = diag(Z, Z, I) (p, p', z) with Z the orthonormal null-space basis of
         G; this removes the zero eigenvalues of the constrained coordinates.
         Then (p, p', z) are scaled so that the eigenvectors are well
         conditioned: by the energy norm, p̃ = L_Kᵀ p, ṽ = L_Mᵀ p' with the
-        Cholesky factors of the reduced K and M when both are symmetric
-        positive definite (the undamped step map is then orthogonal, cond = 1),
-        otherwise by a diagonal balancing (LAPACK ``dgebal``).
+        Cholesky factors of the reduced K and M, and by a diagonal balancing
+        (LAPACK ``dgebal``). When the reduced K and M are not both symmetric
+        positive definite (a closed loop, a rigid-body mode) no eigen-decomposition
+        is tried (None, None): the eigenvectors of such step maps were too
+        ill-conditioned (cond 1.7e8 for the closed Liu loop at 32 elements: its
+        compensator repeats the plant's clamped-pinned frequencies), and the
+        block recurrence needs none. Without the lifting (HHT-α) the balanced map
+        is diagonalized when its eigenvectors allow it; its eigenvalues are
+        returned in either case (they judge the stability).
         """
         nx = P.shape[0]
         T, Tinv = np.eye(nx), np.eye(nx)
@@ -476,14 +485,34 @@ class NewmarkFamily:
             n2, _, n1 = self.sizes
             Z = constraint_basis(self.blocks.G) if self.m_pos else np.eye(n2)
             T = la.block_diag(Z, Z, np.eye(n1))
-            S, Sinv = energy_coordinates(Z.T @ self.blocks.M @ Z, Z.T @ self.blocks.K @ Z, n1)
+            energy = energy_coordinates(Z.T @ self.blocks.M @ Z, Z.T @ self.blocks.K @ Z, n1)
+            if energy is None:
+                return None, None
+            S, Sinv = energy
             T, Tinv = T @ Sinv, S @ T.T
         Pr = Tinv @ P @ T
         scale = balanced(Pr)   # D⁻¹ Pr D, D = diag(scale)
         Pr = Pr * scale[None, :] / scale[:, None]
         T, Tinv = T * scale[None, :], Tinv / scale[:, None]
-        rec = ModalRecurrence.of(Pr, Tinv @ Q0, Tinv @ Q1)
-        return None if rec is None else (rec, T, Tinv)
+        lam, V = la.eig(Pr)
+        rho = float(np.max(np.abs(lam))) if lam.size else 0.0
+        rec = ModalRecurrence.from_eig(lam, V, Tinv @ Q0, Tinv @ Q1)
+        return (None if rec is None else (rec, T, Tinv)), rho
+
+    def _block_recurrence(self, P, Q0, Q1, s0, R, every, project, lift):
+        """The recurrence in blocks of steps (:mod:`~flexsim.simulate.integrators.blocks`): O(n) per step.
+
+        Returns the outputs (``project`` @ state, lifted: without the input term) or the states at the
+        outputs, and the last state.
+        """
+        C = np.eye(P.shape[0]) if project is None else (project @ lift[0] if lift is not None else project)
+        try:
+            X, s = block_recurrence(P, np.hstack([Q0, Q1]), np.hstack([R[:-1], R[1:]]), s0, C, every)
+        except FloatingPointError:
+            self.status = "failed"
+            self.message = "non-finite state"
+            raise IntegrationError(self.message + ": reduce the time step") from None
+        return X, s
 
     def _dense_recurrence(self, P, Q0, Q1, s, n_steps, R, every, progress):
         """s_{k+1} = P s_k + Q0 r_k + Q1 r_{k+1} by the dense product, in chunks (the fallback)."""

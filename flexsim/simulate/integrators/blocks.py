@@ -1,0 +1,123 @@
+"""A constant linear recurrence x_{k+1} = P x_k + Q u_k evaluated in blocks of steps by matrix products.
+
+Lifting the recurrence over a block of L steps (Meyer & Burrus, "A unified
+analysis of multirate and periodically time-varying digital filters", IEEE
+Trans. Circuits Syst. 22, 1975, 162-168) gives, for the block that starts at
+step k0 and the outputs y = C x at the steps k0 + j,
+
+    x_{k0+L}  = P^L x_{k0} + Σ_{i<L} P^{L-1-i} Q u_{k0+i}
+    y_{k0+j}  = C P^j x_{k0} + Σ_{i<j} C P^{j-1-i} Q u_{k0+i}      (the Markov parameters C P^m Q)
+
+The input terms of all blocks are one matrix product each, and only the
+block-to-block propagation x ← P^L x is sequential: one matrix-vector
+product per block, n²/L per step. With L ∝ n the work per step is O(n)
+(:func:`block_length`), whatever the conditioning of P's eigenvectors: this
+is the path of the closed loops, whose eigenvectors are too ill-conditioned
+for the modal recurrence (:mod:`flexsim.simulate.integrators.modal`). The
+one-time set-up (the powers P^m Q, C P^j, P^L) is O(n³).
+
+The numbers are those of the step-by-step product to round-off: the same sums
+of the same powers of P, associated differently.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+#: longest block [steps]: the Markov sums of the undamped closed loop (hidden modes that do not decay) gather
+#: round-off with the block length; measured on the 3 s Liu force regulation at 32 elements against an
+#: extended-precision recurrence, the control input is off by 1.6-1.9e-6 of its peak at L = 10..60 (the step-by-step
+#: product: 1.9e-6) and by 4e-6 to 6e-6 at L = 80..190
+MAX_BLOCK = 60
+
+
+def block_length(nx: int, p: int, nu: int, every: int, n_steps: int) -> int:
+    """Steps per block, a multiple of ``every``: about the L that minimizes the work per step.
+
+    Per step the block form costs nx²/L (the propagation) + p L nu / every
+    (the Toeplitz product of the Markov parameters at the outputs), least at
+    L = nx sqrt(every / (p nu)); at most :data:`MAX_BLOCK` (round-off) and the run's length.
+    """
+    best = min(nx * np.sqrt(every / max(p * nu, 1)), MAX_BLOCK)
+    m = int(max(1, round(best / every)))
+    return every * max(1, min(m, n_steps // every if n_steps >= every else 1))
+
+
+def block_recurrence(P: np.ndarray, Q: np.ndarray, U: np.ndarray, x0: np.ndarray, C: np.ndarray, every: int,
+                     length: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Outputs C x_k at k = 0, every, 2 every, ... <= n and the last state x_n of x_{k+1} = P x_k + Q U[k].
+
+    Parameters
+    ----------
+    P, Q
+        Step map (nx, nx) and input matrix (nx, nu).
+    U
+        Inputs of the steps, shape (n, nu): u_k drives the step from k to k + 1.
+    x0
+        Initial state, shape (nx,).
+    C
+        Output rows, shape (p, nx) (the identity for the states themselves).
+    every
+        Output every ``every`` steps.
+    length
+        Steps per block (a multiple of ``every``); :func:`block_length` when None.
+
+    Returns
+    -------
+    Y, x_n
+        Shapes (n // every + 1, p) and (nx,).
+
+    Raises
+    ------
+    FloatingPointError
+        A state is not finite (a growing recurrence).
+    """
+    n, nu = U.shape
+    nx, p = P.shape[0], C.shape[0]
+    L = block_length(nx, p, nu, every, n) if length is None else int(length)
+    m = L // every                                   # outputs per block, at j = 0, every, ..., L - every
+    n_out = n // every + 1
+    nb = -(-n_out // m)                              # blocks holding the outputs (the last one padded)
+    Upad = np.zeros((nb * L, nu))
+    Upad[:n] = U                                     # zero inputs past step n reach no output at k <= n
+    # Markov parameters: G[j] = P^j Q, j < L; O[a] = C P^(a every), a < m
+    G = np.empty((L, nx, nu))
+    g = np.array(Q, dtype=float)
+    for j in range(L):
+        G[j] = g
+        g = P @ g
+    P_every = np.linalg.matrix_power(P, every)
+    O = np.empty((m, p, nx))
+    o = np.array(C, dtype=float)
+    for a in range(m):
+        O[a] = o
+        o = o @ P_every
+    P_L = np.linalg.matrix_power(P_every, m)
+    # block-end state from the block's inputs: column block i carries P^(L-1-i) Q
+    drive_matrix = G[::-1].transpose(1, 0, 2).reshape(nx, L * nu)
+    # Toeplitz of the Markov parameters H[j] = C P^j Q: output a reads u_i, i < a every, through H[a every - 1 - i]
+    H = np.einsum("pn,jnu->jpu", C, G)
+    T = np.zeros((m, p, L, nu))
+    for a in range(1, m):
+        j = a * every
+        T[a, :, :j, :] = H[j - 1 :: -1].transpose(1, 0, 2)
+    T = T.reshape(m * p, L * nu)
+    blocks = Upad.reshape(nb, L * nu)
+    drive = blocks @ drive_matrix.T                  # (nb, nx)
+    X = np.empty((nb, nx))
+    x = np.array(x0, dtype=float)
+    for b in range(nb):
+        X[b] = x
+        x = P_L @ x + drive[b]
+    if not np.all(np.isfinite(X)):
+        raise FloatingPointError("non-finite state")
+    Y = (X @ O.reshape(m * p, nx).T + blocks @ T.T).reshape(nb * m, p)[:n_out]
+    # the last state: from the start of its block, step by step (fewer than L steps)
+    b_last = n // L
+    x = X[b_last].copy()
+    for k in range(b_last * L, n):
+        x = P @ x + Q @ U[k]
+    if not np.all(np.isfinite(x)):
+        raise FloatingPointError("non-finite state")
+    return Y, x
