@@ -22,8 +22,12 @@ of the same powers of P, associated differently.
 
 from __future__ import annotations
 
+import time as _time
+
 import numpy as np
 
+#: steps evaluated per chunk of blocks (bounds the memory of the block inputs; progress is reported between chunks)
+CHUNK = 65536
 
 #: longest block [steps]: the Markov sums of the undamped closed loop (hidden modes that do not decay) gather
 #: round-off with the block length; measured on the 3 s Liu force regulation at 32 elements against an
@@ -45,7 +49,7 @@ def block_length(nx: int, p: int, nu: int, every: int, n_steps: int) -> int:
 
 
 def block_recurrence(P: np.ndarray, Q: np.ndarray, U: np.ndarray, x0: np.ndarray, C: np.ndarray, every: int,
-                     length: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+                     length: int | None = None, progress=None) -> tuple[np.ndarray, np.ndarray]:
     """Outputs C x_k at k = 0, every, 2 every, ... <= n and the last state x_n of x_{k+1} = P x_k + Q U[k].
 
     Parameters
@@ -62,6 +66,8 @@ def block_recurrence(P: np.ndarray, Q: np.ndarray, U: np.ndarray, x0: np.ndarray
         Output every ``every`` steps.
     length
         Steps per block (a multiple of ``every``); :func:`block_length` when None.
+    progress
+        Called with the fraction of the steps done, about twice a second on long runs.
 
     Returns
     -------
@@ -103,19 +109,32 @@ def block_recurrence(P: np.ndarray, Q: np.ndarray, U: np.ndarray, x0: np.ndarray
         j = a * every
         T[a, :, :j, :] = H[j - 1 :: -1].transpose(1, 0, 2)
     T = T.reshape(m * p, L * nu)
-    blocks = Upad.reshape(nb, L * nu)
-    drive = blocks @ drive_matrix.T                  # (nb, nx)
-    X = np.empty((nb, nx))
+    O = O.reshape(m * p, nx)
+    Y = np.empty((nb * m, p))
     x = np.array(x0, dtype=float)
-    for b in range(nb):
-        X[b] = x
-        x = P_L @ x + drive[b]
-    if not np.all(np.isfinite(X)):
-        raise FloatingPointError("non-finite state")
-    Y = (X @ O.reshape(m * p, nx).T + blocks @ T.T).reshape(nb * m, p)[:n_out]
+    b_last = n // L                                  # the block of the last step
+    x_last_block = None
+    chunk = max(1, CHUNK // L)
+    last_report = _time.perf_counter()
+    for c0 in range(0, nb, chunk):
+        c1 = min(nb, c0 + chunk)
+        blocks = Upad[c0 * L : c1 * L].reshape(c1 - c0, L * nu)
+        drive = blocks @ drive_matrix.T              # (blocks, nx)
+        X = np.empty((c1 - c0, nx))
+        for b in range(c1 - c0):
+            X[b] = x
+            x = P_L @ x + drive[b]
+        if not np.all(np.isfinite(X)):
+            raise FloatingPointError("non-finite state")
+        Y[c0 * m : c1 * m] = (X @ O.T + blocks @ T.T).reshape((c1 - c0) * m, p)
+        if c0 <= b_last < c1:
+            x_last_block = X[b_last - c0].copy()
+        if progress is not None and _time.perf_counter() - last_report > 0.5:
+            progress(min(1.0, c1 * L / n))
+            last_report = _time.perf_counter()
+    Y = Y[:n_out]
     # the last state: from the start of its block, step by step (fewer than L steps)
-    b_last = n // L
-    x = X[b_last].copy()
+    x = x_last_block
     for k in range(b_last * L, n):
         x = P @ x + Q @ U[k]
     if not np.all(np.isfinite(x)):

@@ -217,7 +217,8 @@ class Exact:
             # without kept states only the channels' rows are formed (O(n) per output)
             out = None if keep_states else self.ss.C[rows] @ T
             try:
-                X, x = rec.run(Tinv @ self.x, R, output_every, self._samples(t_grid[:-1]), out=out)
+                report = None if progress is None else (lambda f: progress(f, t_grid[0] + f * span))
+                X, x = rec.run(Tinv @ self.x, R, output_every, self._samples(t_grid[:-1]), out=out, progress=report)
             except FloatingPointError:
                 X = None
             if X is not None:
@@ -262,7 +263,7 @@ class Exact:
         inputs = [R[:-1], *self._samples(self.t + self.h * np.arange(n_steps))] + ([R[1:]] if self.degree else [])
         Q = np.hstack(N if self.degree else N[:1])
         C = np.eye(Phi.shape[0]) if out is None else out
-        X, x = block_recurrence(Phi, Q, np.hstack(inputs), self.x, C, every)
-        if progress is not None:
-            progress(1.0, self.t + n_steps * self.h)
+        t0, span = self.t, n_steps * self.h
+        report = None if progress is None else (lambda f: progress(f, t0 + f * span))
+        X, x = block_recurrence(Phi, Q, np.hstack(inputs), self.x, C, every, progress=report)
         return X, x

@@ -18,6 +18,7 @@ mode, and the caller keeps the dense product.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -108,12 +109,14 @@ class ModalRecurrence:
         W_inner = tuple((g[:, None] * (Vinv @ Q))[keep] for Q, g in inner)
         return cls(factors[keep], V[:, keep], Vinv[keep], W0[keep], W1[keep], weight, condition, W_inner)
 
-    def run(self, x0: np.ndarray, R: np.ndarray, every: int, inner=(), out=None) -> tuple[np.ndarray, np.ndarray]:
+    def run(self, x0: np.ndarray, R: np.ndarray, every: int, inner=(), out=None,
+            progress=None) -> tuple[np.ndarray, np.ndarray]:
         """States x_k at k = 0, every, 2 every, ... for inputs r_k = R[k], k = 0..n, and the last state x_n.
 
         ``inner`` holds the inputs inside the steps, one array of shape (n, nr) per
         matrix of ``W_inner``. With ``out`` (shape (p, nx)) the first array holds
         out @ x_k instead, shape (n // every + 1, p): O(p k) per output, not O(nx k).
+        ``progress`` is called with the fraction of the steps done, about twice a second.
 
         Returns shapes (n // every + 1, nx) and (nx,). Raises FloatingPointError when a
         state is not finite (a growing mode).
@@ -124,6 +127,7 @@ class ModalRecurrence:
         state = self.Vinv @ x0.astype(complex)
         xi[0] = state
         row = 1
+        last_report = time.perf_counter()
         for start in range(0, n, CHUNK):
             stop = min(start + CHUNK, n)
             w = R[start:stop] @ self.W0.T + R[start + 1 : stop + 1] @ self.W1.T   # w_k, k = start..stop-1
@@ -138,6 +142,9 @@ class ModalRecurrence:
             row += pick.size
             if not np.all(np.isfinite(state)):
                 raise FloatingPointError(f"non-finite state at step {stop}")
+            if progress is not None and time.perf_counter() - last_report > 0.5:
+                progress(stop / n)
+                last_report = time.perf_counter()
         Vout = self.V if out is None else out @ self.V
         return ((xi * self.weight) @ Vout.T).real, ((state * self.weight) @ self.V.T).real
 

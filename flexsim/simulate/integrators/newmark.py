@@ -418,6 +418,8 @@ class NewmarkFamily:
             lift = (L, L_r, E)
         s0 = self.state.copy() if lift is None else lift[2] @ self.state
         modal, rho = self._modal(P, Q0, Q1, lifted=lift is not None)
+        t0 = self.t
+        report = None if progress is None else (lambda f: progress(f, t0 + f * n_steps * self.h))
         if modal is not None:
             rec, T, Tinv = modal
             self._check_stable(P, rho)
@@ -427,7 +429,7 @@ class NewmarkFamily:
             if project is not None:
                 out = (project @ lift[0] if lift is not None else project) @ T
             try:
-                X, s = rec.run(Tinv @ s0, R, every, out=out)
+                X, s = rec.run(Tinv @ s0, R, every, out=out, progress=report)
             except FloatingPointError:
                 self.status = "failed"
                 self.message = "non-finite state"
@@ -440,7 +442,7 @@ class NewmarkFamily:
         else:
             self._check_stable(P, rho)
             wall1 = _time.perf_counter()
-            X, s = self._block_recurrence(P, Q0, Q1, s0, R, every, project, lift)
+            X, s = self._block_recurrence(P, Q0, Q1, s0, R, every, project, lift, report)
             self.stats["linear_path"] = "blocks"
             if progress is not None:
                 progress(1.0, self.t + n_steps * self.h)
@@ -499,7 +501,7 @@ class NewmarkFamily:
         rec = ModalRecurrence.from_eig(lam, V, Tinv @ Q0, Tinv @ Q1)
         return (None if rec is None else (rec, T, Tinv)), rho
 
-    def _block_recurrence(self, P, Q0, Q1, s0, R, every, project, lift):
+    def _block_recurrence(self, P, Q0, Q1, s0, R, every, project, lift, progress=None):
         """The recurrence in blocks of steps (:mod:`~flexsim.simulate.integrators.blocks`): O(n) per step.
 
         Returns the outputs (``project`` @ state, lifted: without the input term) or the states at the
@@ -507,33 +509,13 @@ class NewmarkFamily:
         """
         C = np.eye(P.shape[0]) if project is None else (project @ lift[0] if lift is not None else project)
         try:
-            X, s = block_recurrence(P, np.hstack([Q0, Q1]), np.hstack([R[:-1], R[1:]]), s0, C, every)
+            X, s = block_recurrence(P, np.hstack([Q0, Q1]), np.hstack([R[:-1], R[1:]]), s0, C, every,
+                                    progress=progress)
         except FloatingPointError:
             self.status = "failed"
             self.message = "non-finite state"
             raise IntegrationError(self.message + ": reduce the time step") from None
         return X, s
-
-    def _dense_recurrence(self, P, Q0, Q1, s, n_steps, R, every, progress):
-        """s_{k+1} = P s_k + Q0 r_k + Q1 r_{k+1} by the dense product, in chunks (the fallback)."""
-        out = [s.copy()]
-        chunk = 2048
-        last = _time.perf_counter()
-        for start in range(0, n_steps, chunk):
-            stop = min(start + chunk, n_steps)
-            W = R[start:stop] @ Q0.T + R[start + 1 : stop + 1] @ Q1.T
-            for j in range(stop - start):
-                s = P @ s + W[j]
-                if (start + j + 1) % every == 0:
-                    out.append(s)
-            if not np.all(np.isfinite(s)):
-                self.status = "failed"
-                self.message = f"non-finite state at t = {self.t + stop * self.h:.6g} s"
-                raise IntegrationError(self.message + ": reduce the time step")
-            if progress is not None and _time.perf_counter() - last > 0.5:
-                progress(stop / n_steps, self.t + stop * self.h)
-                last = _time.perf_counter()
-        return np.array(out), s
 
     def _run_general(self, n_steps, every, states, progress) -> None:
         states[0] = self.state
