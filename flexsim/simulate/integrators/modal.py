@@ -123,21 +123,22 @@ class ModalRecurrence:
         """
         n = R.shape[0] - 1
         k_out = np.arange(0, n + 1, every)
-        xi = np.empty((k_out.size, self.lam.size), dtype=complex)
+        # mode-major (one contiguous row per mode): each filter streams its own inputs and outputs
+        xi = np.empty((self.lam.size, k_out.size), dtype=complex)
         state = self.Vinv @ x0.astype(complex)
-        xi[0] = state
+        xi[:, 0] = state
         row = 1
         last_report = time.perf_counter()
         for start in range(0, n, CHUNK):
             stop = min(start + CHUNK, n)
-            w = R[start:stop] @ self.W0.T + R[start + 1 : stop + 1] @ self.W1.T   # w_k, k = start..stop-1
+            w = self.W0 @ R[start:stop].T + self.W1 @ R[start + 1 : stop + 1].T   # w_k, k = start..stop-1
             for Ri, Wi in zip(inner, self.W_inner):
-                w += Ri[start:stop] @ Wi.T
+                w += Wi @ Ri[start:stop].T
             steps = np.arange(start + 1, stop + 1)
             pick = np.flatnonzero(steps % every == 0)
             for j, lam in enumerate(self.lam):
-                y = lfilter([1.0], [1.0, -lam], w[:, j], zi=[lam * state[j]])[0]   # ξ_{start+1..stop}
-                xi[row : row + pick.size, j] = y[pick]
+                y = lfilter([1.0], [1.0, -lam], w[j], zi=[lam * state[j]])[0]   # ξ_{start+1..stop}
+                xi[j, row : row + pick.size] = y[pick]
                 state[j] = y[-1]
             row += pick.size
             if not np.all(np.isfinite(state)):
@@ -146,7 +147,7 @@ class ModalRecurrence:
                 progress(stop / n)
                 last_report = time.perf_counter()
         Vout = self.V if out is None else out @ self.V
-        return ((xi * self.weight) @ Vout.T).real, ((state * self.weight) @ self.V.T).real
+        return (Vout @ (xi * self.weight[:, None])).real.T, ((state * self.weight) @ self.V.T).real
 
 
 def energy_coordinates(Mr: np.ndarray, Kr: np.ndarray, n1: int) -> tuple[np.ndarray, np.ndarray] | None:
