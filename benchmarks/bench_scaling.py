@@ -28,6 +28,9 @@ from flexsim.files import scenario  # noqa: E402
 from flexsim.model.arms import ARMS  # noqa: E402
 from flexsim.simulate import runner  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_force_regulation import compare  # noqa: E402
+
 REPO = Path(__file__).resolve().parents[1]
 OPEN = REPO / "scenarios" / "liu2016_open_loop.toml"
 OPEN_EXUDYN = REPO / "scenarios" / "liu2016_open_loop_exudyn.toml"
@@ -37,14 +40,16 @@ CHANNELS = ("hub_angle", "contact_force", "root_moment")
 
 
 def best(rs, repeat=REPEAT):
-    """(best wall time of execute [s], best time of the recurrence alone [s], last Result)."""
-    walls, steps = [], []
+    """(best wall time of execute [s], best time of the recurrence alone [s], its set-up [s], last Result)."""
+    walls, steps, setups = [], [], []
     for _ in range(repeat):
         t0 = time.perf_counter()
         res = runner.execute(rs)
         walls.append(time.perf_counter() - t0)
-        steps.append(res.metadata.get("stats", {}).get("stepping_time", np.nan))
-    return min(walls), min(steps), res
+        stats = res.metadata.get("stats", {})
+        steps.append(stats.get("stepping_time", np.nan))
+        setups.append(stats.get("setup_time", np.nan))
+    return min(walls), min(steps), min(setups), res
 
 
 def open_loop_error(res, sc) -> float:
@@ -70,7 +75,7 @@ def custom_vs_exudyn(quick: bool) -> None:
         sc = scenario.load(path, {**over, **extra})
         try:
             rs = runner.resolve(sc)
-            wall, _, res = best(rs, 1 if "exudyn" in label else REPEAT)
+            wall, _, _, res = best(rs, 1 if "exudyn" in label else REPEAT)
         except Exception as exc:   # the optional backend may be missing: say so and go on
             print(f"   {label}: not run ({type(exc).__name__}: {exc})")
             continue
@@ -83,40 +88,44 @@ def custom_vs_exudyn(quick: bool) -> None:
 
 def scaling(quick: bool) -> None:
     levels = (8, 16, 32, 64, 128) if quick else (8, 16, 32, 64, 128, 256)
-    print(f"2. Cost growth, open loop 2 s at dt = 2.5e-4 (8000 steps), channels only, elements {levels}")
+    print(f"2. Cost growth, open loop 2 s at dt = 2.5e-4 (8000 steps), channels only, elements {levels}; "
+          "the set-up (step matrices, one eigen-decomposition) is O(n^3) once, the stepping O(n) per step")
     for integrator in ("newmark", "exact"):
-        walls, steps = [], []
+        walls, steps, setups = [], [], []
         for n in levels:
             sc = scenario.load(OPEN, {"mesh.elements": n, "outputs.fields": False, "solver.integrator": integrator})
             rs = runner.resolve(sc)
-            wall, step, res = best(rs, 1 if n >= 128 else REPEAT)
+            wall, step, setup, res = best(rs, 1 if n >= 128 else REPEAT)
             walls.append(wall)
             steps.append(step)
-            print(f"   {integrator:8s} {n:4d} elements: run {wall:7.3f} s, of which stepping {step:7.3f} s "
+            setups.append(setup)
+            print(f"   {integrator:8s} {n:4d} elements: run {wall:7.3f} s = set-up {setup:7.3f} s + stepping {step:7.3f} s "
                   f"({res.metadata['stats'].get('linear_path')} path)")
         n = np.asarray(levels, float)
         sel = n >= 16
-        for label, t in (("run", walls), ("stepping", steps)):
+        for label, t in (("stepping", steps), ("set-up", setups), ("run", walls)):
             slope = np.polyfit(np.log(n[sel]), np.log(np.asarray(t)[sel]), 1)[0]
             print(f"   {integrator}: fitted exponent of the {label} time in the elements, "
                   f"{int(n[sel][0])}..{int(n[-1])}: {slope:.2f}")
 
 
 def force_regulation() -> None:
-    print("3. Force regulation, 3 s, 32 elements, dt = 1e-4 (30 000 steps), outputs every 1 ms")
-    for integrator in ("newmark", "exact"):
-        sc = scenario.load(FORCE, {"solver.integrator": integrator})
-        t0 = time.perf_counter()
-        rs = runner.resolve(sc)
-        resolve = time.perf_counter() - t0
-        wall, step, res = best(rs)
-        print(f"   {integrator:8s}: resolve {resolve:.3f} s, execute {wall:.3f} s (stepping {step:.3f} s, "
-              f"{res.metadata['stats'].get('linear_path')} path)")
+    print("3. Force regulation, 3 s, 32 elements, dt = 1e-4 (30 000 steps), outputs every 1 ms "
+          "(closed loop: block path; before = the step-by-step product it replaced, same process)")
+    r = compare(32)
+    print(f"   newmark : before {r['before']:.3f} s, after {r['after']:.3f} s ({r['before'] / r['after']:.1f}x), "
+          f"set-up {r['setup']:.3f} s, stepping {r['stepping']:.3f} s, resolve {r['resolve']:.3f} s; "
+          f"channels differ by <= {r['difference']:.1e} of their peaks")
+    sc = scenario.load(FORCE, {"solver.integrator": "exact"})
+    wall, step, setup, res = best(runner.resolve(sc))
+    print(f"   exact   : execute {wall:.3f} s (set-up {setup:.3f} s, stepping {step:.3f} s, "
+          f"{res.metadata['stats'].get('linear_path')} path)")
 
 
 def main(argv=None) -> None:
     quick = "--quick" in (sys.argv[1:] if argv is None else argv)
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; best of {REPEAT} (1 above 64 elements)")
+    print("   (uptime: " + os.popen("uptime").read().strip() + ")")
     custom_vs_exudyn(quick)
     scaling(quick)
     force_regulation()

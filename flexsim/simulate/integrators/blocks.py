@@ -10,14 +10,18 @@ step k0 and the outputs y = C x at the steps k0 + j,
 
 The input terms of all blocks are one matrix product each, and only the
 block-to-block propagation x ← P^L x is sequential: one matrix-vector
-product per block, n²/L per step. With L ∝ n the work per step is O(n)
-(:func:`block_length`), whatever the conditioning of P's eigenvectors: this
-is the path of the closed loops, whose eigenvectors are too ill-conditioned
-for the modal recurrence (:mod:`flexsim.simulate.integrators.modal`). The
-one-time set-up (the powers P^m Q, C P^j, P^L) is O(n³).
+product per block, n²/L per step instead of the n² of the step-by-step
+product, whatever the conditioning of P's eigenvectors: this is the path of
+the closed loops, whose eigenvectors are too ill-conditioned for the modal
+recurrence (:mod:`flexsim.simulate.integrators.modal`). L would be ∝ n for
+O(n) work per step, but round-off bounds it (:data:`MAX_BLOCK_STATES`), so
+the propagation costs n³/16 000 per step (1/60 of the product at n = 259,
+1/30 at n = 515). The one-time set-up (the powers P^m Q, C P^j, P^L) is O(n³).
 
 The numbers are those of the step-by-step product to round-off: the same sums
-of the same powers of P, associated differently.
+of the same powers of P, associated differently (for the ill-conditioned
+closed loop, as close to an extended-precision recurrence as the product:
+``tests/test_closed_loop_paths.py``).
 """
 
 from __future__ import annotations
@@ -29,11 +33,14 @@ import numpy as np
 #: steps evaluated per chunk of blocks (bounds the memory of the block inputs; progress is reported between chunks)
 CHUNK = 65536
 
-#: longest block [steps]: the Markov sums of the undamped closed loop (hidden modes that do not decay) gather
-#: round-off with the block length; measured on the 3 s Liu force regulation at 32 elements against an
-#: extended-precision recurrence, the control input is off by 1.6-1.9e-6 of its peak at L = 10..60 (the step-by-step
-#: product: 1.9e-6) and by 4e-6 to 6e-6 at L = 80..190
-MAX_BLOCK = 60
+#: bound on L · nx (steps per block times states): the Markov sums of the undamped closed loop (hidden modes that
+#: do not decay) gather round-off with the block length and the mesh. Measured on the Liu force regulation against
+#: an extended-precision recurrence, the control input (the small difference of torque and root moment) is off by
+#: 1.6-1.9e-6 of its peak for L = 10..60 at 32 elements (nx = 259; the step-by-step product: 1.9e-6; L = 80..190:
+#: 4e-6 to 6e-6) and by 5.4e-6 / 1.4e-5 / 1.0e-4 for L = 10 / 30 / 60 at 64 elements (nx = 515, 0.5 s; the
+#: step-by-step product: 1.6e-5). So L · nx <= 16 000 keeps the block path as close as the product; the
+#: propagation then costs nx²/L = nx³/16 000 per step, below the product's nx² for any nx < 16 000.
+MAX_BLOCK_STATES = 16000
 
 
 def block_length(nx: int, p: int, nu: int, every: int, n_steps: int) -> int:
@@ -41,9 +48,9 @@ def block_length(nx: int, p: int, nu: int, every: int, n_steps: int) -> int:
 
     Per step the block form costs nx²/L (the propagation) + p L nu / every
     (the Toeplitz product of the Markov parameters at the outputs), least at
-    L = nx sqrt(every / (p nu)); at most :data:`MAX_BLOCK` (round-off) and the run's length.
+    L = nx sqrt(every / (p nu)); at most :data:`MAX_BLOCK_STATES` / nx (round-off) and the run's length.
     """
-    best = min(nx * np.sqrt(every / max(p * nu, 1)), MAX_BLOCK)
+    best = min(nx * np.sqrt(every / max(p * nu, 1)), MAX_BLOCK_STATES / max(nx, 1))
     m = int(max(1, round(best / every)))
     return every * max(1, min(m, n_steps // every if n_steps >= every else 1))
 

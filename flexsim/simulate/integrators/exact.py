@@ -41,7 +41,7 @@ from flexsim.model.form import Model
 from flexsim.result import Result
 from flexsim.simulate.integrators.base import InputFunction, initial_coordinates, register_integrator
 from flexsim.simulate.integrators.blocks import block_recurrence
-from flexsim.simulate.integrators.modal import ModalRecurrence, balanced, energy_coordinates
+from flexsim.simulate.integrators.modal import ModalRecurrence, energy_coordinates, scaled_eigen
 
 #: |z| below which the φ-functions are summed as series (their recursion cancels)
 _SERIES = 1.0
@@ -139,12 +139,7 @@ class Exact:
         energy = energy_coordinates(Z.T @ b("M") @ Z, Z.T @ b("K") @ Z, n1)
         if energy is None:
             return None
-        S, Sinv = energy
-        A = S @ ss.A @ Sinv
-        d = balanced(A)
-        A = A * d[None, :] / d[:, None]
-        T, Tinv = Sinv * d[None, :], S / d[:, None]
-        lam, V = la.eig(A)
+        lam, V, T, Tinv = scaled_eigen(ss.A, *energy)
         z = lam * self.h
         g = self._node_gains(phi_functions(z, self.degree + 1))
         Bs = Tinv @ ss.B

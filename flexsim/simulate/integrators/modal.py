@@ -167,6 +167,20 @@ def energy_coordinates(Mr: np.ndarray, Kr: np.ndarray, n1: int) -> tuple[np.ndar
     return S, la.solve_triangular(S, np.eye(S.shape[0]))
 
 
+def scaled_eigen(X: np.ndarray, to: np.ndarray, back: np.ndarray):
+    """(λ, V, T, T⁻¹): X = T V diag(λ) V⁻¹ T⁻¹ with T = back D, T⁻¹ = D⁻¹ to, D the balancing of to X back.
+
+    The one modal set-up of the Newmark step map and of the exact integrator: X is
+    brought to the coordinates y = ``to`` x, x = ``back`` y (the energy coordinates
+    of :func:`energy_coordinates`, with the constraint basis), balanced by powers of
+    two (LAPACK ``dgebal``, :func:`balanced`) and diagonalized once (``dgeev``).
+    """
+    Xs = to @ X @ back
+    d = balanced(Xs)   # D⁻¹ Xs D, D = diag(d)
+    lam, V = la.eig(Xs * d[None, :] / d[:, None])
+    return lam, V, back * d[None, :], to / d[:, None]
+
+
 def balanced(P: np.ndarray) -> np.ndarray:
     """The diagonal d of the balancing D⁻¹ P D, D = diag(d) (LAPACK ``dgebal``, no permutation)."""
     return la.matrix_balance(P, permute=False, separate=True)[1][0]

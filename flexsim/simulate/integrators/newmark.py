@@ -13,12 +13,9 @@ are stepped with the same γ (the trapezoidal rule for γ = 1/2):
 z_{n+1} = z_n + h [(1 − γ) z'_n + γ z'_{n+1}].
 
 For a linear model the step is a fixed linear map of (state, r_n, r_{n+1});
-it is formed once (one LU factorization), restricted to the states that
-satisfy the constraints, diagonalized once and stepped mode by mode, O(n)
-per step (:mod:`flexsim.simulate.integrators.modal`); when its eigenvectors
-are ill-conditioned (a rigid-body mode's Jordan block) the dense map is
-applied in a tight loop instead. ``metadata["stats"]["linear_path"]`` says
-which ran.
+it is formed once (one LU factorization) and stepped mode by mode or in
+blocks of steps, O(n) or O(n²/L) per step and no Python loop per step
+(:mod:`flexsim.simulate.integrators.newmark_linear`).
 Nonlinear forces are handled by Newton iterations on the same matrix plus
 their Jacobians.
 
@@ -41,13 +38,11 @@ import numpy as np
 import scipy.linalg as la
 
 from flexsim.errors import IntegrationError
-from flexsim.linear.statespace import constraint_basis
 from flexsim.model.form import Model
 from flexsim.registry import Parameter
 from flexsim.result import Result
 from flexsim.simulate.integrators.base import InputFunction, initial_coordinates, register_integrator
-from flexsim.simulate.integrators.blocks import block_recurrence
-from flexsim.simulate.integrators.modal import ModalRecurrence, balanced, energy_coordinates
+from flexsim.simulate.integrators.newmark_linear import NewmarkLinearPath
 
 #: progress(fraction_done, t) is called about twice a second on long runs
 ProgressCallback = Callable[[float, float], None]
@@ -81,7 +76,7 @@ class _Blocks:
         return cls(**{name: model.block(name) for name in cls.__dataclass_fields__})
 
 
-class NewmarkFamily:
+class NewmarkFamily(NewmarkLinearPath):
     """Shared machinery of :class:`Newmark` and :class:`HHTAlpha`.
 
     Parameters
@@ -358,164 +353,6 @@ class NewmarkFamily:
         n2, m, n1 = self.sizes
         i = np.cumsum([0, n2, n2, n2, m, n1, n1])
         return [slice(i[k], i[k + 1]) for k in range(6)]
-
-    def _check_stable(self, P: np.ndarray, rho: float | None = None) -> None:
-        """Reject a linear recurrence that grows: spectral radius of P (or ``rho``) beyond 1."""
-        rho = np.max(np.abs(la.eigvals(P))) if rho is None else rho
-        if rho > 1.0 + 1e-8:
-            self.status = "failed"
-            if self.beta >= 0.5 * self.gamma >= 0.25:
-                raise IntegrationError(
-                    f"{self.name}: the model itself is unstable (the scheme is unconditionally stable, yet its "
-                    f"step map grows: spectral radius {rho:.6f} at h = {self.h:g} s); check the controller and its gains"
-                )
-            raise IntegrationError(
-                f"{self.name}: the step h = {self.h:g} s is unstable for this model (spectral radius {rho:.6f} > 1); "
-                "use a smaller solver.dt or the average-acceleration Newmark scheme"
-            )
-
-    def _lifting(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(L, L_r, E): s = L x + L_r r for x = (q, v, z) with consistent (a, mu, z'), and x = E s.
-
-        With the equations collocated at t_{n+1} (alpha = 0) every step leaves
-        (a, mu, z') consistent with (q, v, z, r), so the step map acts on x alone.
-        """
-        b = self.blocks
-        n2, m, n1 = self.sizes
-        mp = self.m_pos
-        nr = self.model.nr
-        A0 = np.block([[b.M, -b.F_mu], [b.G, np.zeros((mp, m))], [b.H_a, b.H_mu]])
-        lu = la.lu_factor(A0)
-        nx = 2 * n2 + n1
-        # right-hand sides for unit q, v, z (columns of x) and unit r
-        top_x = np.hstack([-b.K, -b.C, b.F_z])
-        alg_x = np.hstack([-b.H_q, np.zeros((self.model.m_alg, n2)), -b.H_z])
-        sol_x = la.lu_solve(lu, np.vstack([top_x, np.zeros((mp, nx)), alg_x]))
-        sol_r = la.lu_solve(lu, np.vstack([b.B, np.zeros((mp, nr)), b.H_r]))
-        a_x, mu_x = sol_x[:n2], sol_x[n2:]
-        a_r, mu_r = sol_r[:n2], sol_r[n2:]
-        zdot_x = np.hstack([b.A_zq, b.A_zv, b.A_z]) + b.A_za @ a_x + b.A_zmu @ mu_x
-        zdot_r = b.B_z + b.A_za @ a_r + b.A_zmu @ mu_r
-        eye_q = np.hstack([np.eye(n2), np.zeros((n2, n2 + n1))])
-        eye_v = np.hstack([np.zeros((n2, n2)), np.eye(n2), np.zeros((n2, n1))])
-        eye_z = np.hstack([np.zeros((n1, 2 * n2)), np.eye(n1)])
-        L = np.vstack([eye_q, eye_v, a_x, mu_x, eye_z, zdot_x])
-        L_r = np.vstack([np.zeros((2 * n2, nr)), a_r, mu_r, np.zeros((n1, nr)), zdot_r])
-        sl = self._slices()
-        keep = np.concatenate([np.arange(sl[0].start, sl[1].stop), np.arange(sl[4].start, sl[4].stop)])
-        E = np.zeros((nx, self.state.size))
-        E[np.arange(nx), keep] = 1.0
-        return L, L_r, E
-
-    def _run_linear(self, n_steps, R, every, states, progress, project=None) -> None:
-        """Step a linear model; fill ``states`` with the states (or ``project`` @ states) at the outputs."""
-        wall0 = _time.perf_counter()
-        P, Q0, Q1 = self.linear_step_matrices()
-        lift = None
-        if self.alpha == 0.0:
-            L, L_r, E = self._lifting()
-            P, Q0, Q1 = E @ P @ L, E @ (P @ L_r + Q0), E @ Q1
-            lift = (L, L_r, E)
-        s0 = self.state.copy() if lift is None else lift[2] @ self.state
-        modal, rho = self._modal(P, Q0, Q1, lifted=lift is not None)
-        t0 = self.t
-        report = None if progress is None else (lambda f: progress(f, t0 + f * n_steps * self.h))
-        if modal is not None:
-            rec, T, Tinv = modal
-            self._check_stable(P, rho)
-            wall1 = _time.perf_counter()
-            # the outputs read x = T ξ (lifted: the full state L x + L_r r) through ``project``
-            out = None
-            if project is not None:
-                out = (project @ lift[0] if lift is not None else project) @ T
-            try:
-                X, s = rec.run(Tinv @ s0, R, every, out=out, progress=report)
-            except FloatingPointError:
-                self.status = "failed"
-                self.message = "non-finite state"
-                raise IntegrationError(self.message + ": reduce the time step") from None
-            X, s = (X if out is not None else X @ T.T), T @ s
-            self.stats["linear_path"] = "modal"
-            self.stats["eigenvector_condition"] = rec.condition
-            if progress is not None:
-                progress(1.0, self.t + n_steps * self.h)
-        else:
-            self._check_stable(P, rho)
-            wall1 = _time.perf_counter()
-            X, s = self._block_recurrence(P, Q0, Q1, s0, R, every, project, lift, report)
-            self.stats["linear_path"] = "blocks"
-            if progress is not None:
-                progress(1.0, self.t + n_steps * self.h)
-        # setup: step matrices, lifting, eigen-decomposition (O(n³) once); stepping: the recurrence
-        self.stats["setup_time"] = wall1 - wall0
-        self.stats["stepping_time"] = _time.perf_counter() - wall1
-        Rk = R[::every][: X.shape[0]]
-        if project is not None:
-            states[:] = X if lift is None else X + Rk @ (project @ lift[1]).T
-        else:
-            full = X if lift is None else X @ lift[0].T + Rk @ lift[1].T
-            states[:] = full if project is None else full @ project.T
-        if lift is not None:
-            s = lift[0] @ s + lift[1] @ R[-1]
-        states[0] = self.state if project is None else project @ self.state
-        self.state = s
-        self.t = self.t + n_steps * self.h
-        self.r_now = R[-1]
-        self.stats["steps"] += n_steps
-
-    def _modal(self, P, Q0, Q1, lifted: bool):
-        """((ModalRecurrence, T, Tinv) or None, spectral radius of P or None), in coordinates ξ = Tinv x, x = T ξ.
-
-        With the lifting, x = (q, v, z) and every step leaves G q = G v = 0, so
-        x = diag(Z, Z, I) (p, p', z) with Z the orthonormal null-space basis of
-        G; this removes the zero eigenvalues of the constrained coordinates.
-        Then (p, p', z) are scaled so that the eigenvectors are well
-        conditioned: by the energy norm, p̃ = L_Kᵀ p, ṽ = L_Mᵀ p' with the
-        Cholesky factors of the reduced K and M, and by a diagonal balancing
-        (LAPACK ``dgebal``). When the reduced K and M are not both symmetric
-        positive definite (a closed loop, a rigid-body mode) no eigen-decomposition
-        is tried (None, None): the eigenvectors of such step maps were too
-        ill-conditioned (cond 1.7e8 for the closed Liu loop at 32 elements: its
-        compensator repeats the plant's clamped-pinned frequencies), and the
-        block recurrence needs none. Without the lifting (HHT-α) the balanced map
-        is diagonalized when its eigenvectors allow it; its eigenvalues are
-        returned in either case (they judge the stability).
-        """
-        nx = P.shape[0]
-        T, Tinv = np.eye(nx), np.eye(nx)
-        if lifted:
-            n2, _, n1 = self.sizes
-            Z = constraint_basis(self.blocks.G) if self.m_pos else np.eye(n2)
-            T = la.block_diag(Z, Z, np.eye(n1))
-            energy = energy_coordinates(Z.T @ self.blocks.M @ Z, Z.T @ self.blocks.K @ Z, n1)
-            if energy is None:
-                return None, None
-            S, Sinv = energy
-            T, Tinv = T @ Sinv, S @ T.T
-        Pr = Tinv @ P @ T
-        scale = balanced(Pr)   # D⁻¹ Pr D, D = diag(scale)
-        Pr = Pr * scale[None, :] / scale[:, None]
-        T, Tinv = T * scale[None, :], Tinv / scale[:, None]
-        lam, V = la.eig(Pr)
-        rho = float(np.max(np.abs(lam))) if lam.size else 0.0
-        rec = ModalRecurrence.from_eig(lam, V, Tinv @ Q0, Tinv @ Q1)
-        return (None if rec is None else (rec, T, Tinv)), rho
-
-    def _block_recurrence(self, P, Q0, Q1, s0, R, every, project, lift, progress=None):
-        """The recurrence in blocks of steps (:mod:`~flexsim.simulate.integrators.blocks`): O(n) per step.
-
-        Returns the outputs (``project`` @ state, lifted: without the input term) or the states at the
-        outputs, and the last state.
-        """
-        C = np.eye(P.shape[0]) if project is None else (project @ lift[0] if lift is not None else project)
-        try:
-            X, s = block_recurrence(P, np.hstack([Q0, Q1]), np.hstack([R[:-1], R[1:]]), s0, C, every,
-                                    progress=progress)
-        except FloatingPointError:
-            self.status = "failed"
-            self.message = "non-finite state"
-            raise IntegrationError(self.message + ": reduce the time step") from None
-        return X, s
 
     def _run_general(self, n_steps, every, states, progress) -> None:
         states[0] = self.state
