@@ -28,8 +28,9 @@ from scipy.signal import lfilter
 #: largest cond(V) accepted: the closed Liu loop (cond 2.5e6 at 32 elements after balancing) moved its
 #: control input by 7e-7 of its peak against the dense product, the open loop (cond 1e2) by 7e-10 at most
 MAX_CONDITION = 1e4
-#: steps filtered per chunk (bounds the memory of the modal inputs)
-CHUNK = 8192
+#: modal inputs held per chunk (modes x steps): 2^19 complex numbers, 8 MB, so that a chunk stays in the cache
+#: (measured at 256 elements, 512 modes, 8000 steps, load 6: stepping 0.53 s with chunks of 8192 steps, 0.44 s)
+CHUNK_VALUES = 2**19
 
 
 @dataclass(frozen=True)
@@ -129,11 +130,13 @@ class ModalRecurrence:
         xi[:, 0] = state
         row = 1
         last_report = time.perf_counter()
-        for start in range(0, n, CHUNK):
-            stop = min(start + CHUNK, n)
-            w = self.W0 @ R[start:stop].T + self.W1 @ R[start + 1 : stop + 1].T   # w_k, k = start..stop-1
-            for Ri, Wi in zip(inner, self.W_inner):
-                w += Wi @ Ri[start:stop].T
+        # all inputs of a step side by side, (r_k, r_{k+1}, inner samples), in one complex product per chunk
+        W = np.hstack([self.W0, self.W1, *self.W_inner[: len(inner)]])
+        inputs = np.hstack([R[:-1], R[1:], *inner]).T.astype(complex)
+        chunk = int(np.clip(CHUNK_VALUES // max(self.lam.size, 1), 256, 8192))
+        for start in range(0, n, chunk):
+            stop = min(start + chunk, n)
+            w = W @ inputs[:, start:stop]   # w_k, k = start..stop-1
             steps = np.arange(start + 1, stop + 1)
             pick = np.flatnonzero(steps % every == 0)
             for j, lam in enumerate(self.lam):
