@@ -128,6 +128,8 @@ class Exact:
         self._dense = None
         wall0 = _time.perf_counter()
         self.recurrence = self._diagonalize()
+        if self.recurrence is None:
+            self.transition()   # the dense transition matrices (one matrix exponential) belong to the set-up
         self.stats["setup_time"] = _time.perf_counter() - wall0
         self.stats["linear_path"] = "modal" if self.recurrence is not None else "blocks"
 
