@@ -22,7 +22,7 @@ eigen-decomposition (:mod:`flexsim.simulate.integrators.modal`); a model
 without energy coordinates (a closed loop, a rigid-body mode) or with
 ill-conditioned eigenvectors is stepped with the dense transition matrices of
 :func:`flexsim.linear.discretize.phi_inputs` in blocks of steps
-(:mod:`flexsim.simulate.integrators.blocks`), also O(n) per step.
+(:mod:`flexsim.simulate.integrators.blocks`), n²/L per step.
 """
 
 from __future__ import annotations
@@ -252,7 +252,7 @@ class Exact:
         )
 
     def _run_dense(self, n_steps, R, every, progress, out=None):
-        """The dense transition in blocks of steps (:mod:`~flexsim.simulate.integrators.blocks`): O(n) per step.
+        """The dense transition in blocks of steps (:mod:`~flexsim.simulate.integrators.blocks`): n²/L per step.
 
         Returns the outputs ``out`` @ x (or the states when ``out`` is None) at the output steps, and the last state.
         """

@@ -13,7 +13,7 @@ The recurrence is the same map as the dense product P x_k (the same numbers
 in exact arithmetic); in floating point the change of basis costs about
 cond(V) units of round-off, so :meth:`ModalRecurrence.of` declines (returns
 None) when V is ill-conditioned, e.g. for the Jordan block of a rigid-body
-mode, and the caller keeps the dense product.
+mode, and the caller steps in blocks instead (:mod:`flexsim.simulate.integrators.blocks`).
 """
 
 from __future__ import annotations
