@@ -1,9 +1,13 @@
 """Newmark-family integrators: order, energy, stability, contract."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from flexsim.errors import IntegrationError
+from flexsim.files import scenario
+from flexsim.simulate import runner
 from flexsim.simulate.integrators import HHTAlpha, Newmark
 from flexsim.model.form import Channel, Model
 
@@ -120,3 +124,12 @@ def test_nonlinear_force_newton_matches_linear_equivalent():
     a = Newmark(nonlin, 0.01, zero, q0=np.array([0.2])).run(1.0)
     b = Newmark(lin, 0.01, zero, q0=np.array([0.2])).run(1.0)
     np.testing.assert_allclose(a.channels["x"], b.channels["x"], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("integrator, options", [("newmark", {"beta": 0.3, "gamma": 0.6}),
+                                                 ("hht_alpha", {"spectral_radius": 0.8}), ("exact", {})])
+def test_a_scenarios_integrator_options_are_the_integrators_declared_parameters(integrator, options):
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "liu2016_open_loop.toml"
+    overrides = {"solver.integrator": integrator, "mesh.elements": 2, **{f"solver.{k}": v for k, v in options.items()}}
+    rs = runner.resolve(scenario.load(path, overrides))
+    assert rs.integrator_options == options
