@@ -84,7 +84,8 @@ def compare(elements: int, integrator: str = "newmark", repeat: int = REPEAT) ->
 
 
 def main() -> None:
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; best of {REPEAT}, before/after interleaved")
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; best of {REPEAT}, "
+          "before/after interleaved")
     for elements in (16, 32, 64):
         r = compare(elements)
         print(f"{elements:3d} elements, {r['steps']} steps: before {r['before']:.3f} s, after {r['after']:.3f} s "

@@ -99,7 +99,8 @@ def scaling(quick: bool) -> None:
             walls.append(wall)
             steps.append(step)
             setups.append(setup)
-            print(f"   {integrator:8s} {n:4d} elements: run {wall:7.3f} s = set-up {setup:7.3f} s + stepping {step:7.3f} s "
+            print(f"   {integrator:8s} {n:4d} elements: run {wall:7.3f} s = set-up {setup:7.3f} s "
+                  f"+ stepping {step:7.3f} s "
                   f"({res.metadata['stats'].get('linear_path')} path)")
         n = np.asarray(levels, float)
         sel = n >= 16

@@ -138,8 +138,8 @@ def resolve(sc: scenario_mod.Scenario) -> ResolvedScenario:
         arm=sc.model.arm, params=dict(sc.model.params), elements=int(sc.model.elements), plant=plant, model=model, signals=signals, controller=controller, controller_info=info, initial=initial,
         backend=backend, integrator=solver["integrator"], dt=float(solver["dt"]), t_end=float(solver["t_end"]),
         # the options are the integrator's own ``parameters`` declarations (checked by files/scenario.py)
-        integrator_options={p.name: solver[p.name] for p in getattr(get_integrator(solver["integrator"]), "parameters", ())
-                            if p.name in solver},
+        integrator_options={p.name: solver[p.name] for p in getattr(get_integrator(solver["integrator"]),
+                                                                     "parameters", ()) if p.name in solver},
         backend_options=backend_options, output_every=int(sc.outputs.get("every", 1)),
         channels=sc.outputs.get("channels"), keep_states=bool(sc.outputs.get("fields", False)),
         provenance={

@@ -171,7 +171,7 @@ def energy_coordinates(Mr: np.ndarray, Kr: np.ndarray, n1: int) -> tuple[np.ndar
 
 
 def scaled_eigen(X: np.ndarray, to: np.ndarray, back: np.ndarray):
-    """(λ, V, T, T⁻¹): X = T V diag(λ) V⁻¹ T⁻¹ with T = back D, T⁻¹ = D⁻¹ to, D the balancing of to X back.
+    """(λ, V, T, T⁻¹): X = T V diag(λ) V⁻¹ T⁻¹, T = back D, T⁻¹ = D⁻¹ to, D the balancing of to X back.
 
     The one modal set-up of the Newmark step map and of the exact integrator: X is
     brought to the coordinates y = ``to`` x, x = ``back`` y (the energy coordinates
