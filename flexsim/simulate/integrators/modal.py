@@ -13,11 +13,12 @@ The recurrence is the same map as the dense product P x_k (the same numbers
 in exact arithmetic); in floating point the change of basis costs about
 cond(V) units of round-off, so :meth:`ModalRecurrence.of` declines (returns
 None) when V is ill-conditioned, e.g. for the Jordan block of a rigid-body
-mode, and the caller keeps the dense product.
+mode, and the caller steps in blocks instead (:mod:`flexsim.simulate.integrators.blocks`).
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,8 +28,9 @@ from scipy.signal import lfilter
 #: largest cond(V) accepted: the closed Liu loop (cond 2.5e6 at 32 elements after balancing) moved its
 #: control input by 7e-7 of its peak against the dense product, the open loop (cond 1e2) by 7e-10 at most
 MAX_CONDITION = 1e4
-#: steps filtered per chunk (bounds the memory of the modal inputs)
-CHUNK = 8192
+#: modal inputs held per chunk (modes x steps): 2^19 complex numbers, 8 MB, so that a chunk stays in the cache
+#: (measured at 256 elements, 512 modes, 8000 steps, load 6: stepping 0.53 s with chunks of 8192 steps, 0.44 s)
+CHUNK_VALUES = 2**19
 
 
 @dataclass(frozen=True)
@@ -108,56 +110,78 @@ class ModalRecurrence:
         W_inner = tuple((g[:, None] * (Vinv @ Q))[keep] for Q, g in inner)
         return cls(factors[keep], V[:, keep], Vinv[keep], W0[keep], W1[keep], weight, condition, W_inner)
 
-    def run(self, x0: np.ndarray, R: np.ndarray, every: int, inner=(), out=None) -> tuple[np.ndarray, np.ndarray]:
+    def run(self, x0: np.ndarray, R: np.ndarray, every: int, inner=(), out=None,
+            progress=None) -> tuple[np.ndarray, np.ndarray]:
         """States x_k at k = 0, every, 2 every, ... for inputs r_k = R[k], k = 0..n, and the last state x_n.
 
         ``inner`` holds the inputs inside the steps, one array of shape (n, nr) per
         matrix of ``W_inner``. With ``out`` (shape (p, nx)) the first array holds
         out @ x_k instead, shape (n // every + 1, p): O(p k) per output, not O(nx k).
+        ``progress`` is called with the fraction of the steps done, about twice a second.
 
         Returns shapes (n // every + 1, nx) and (nx,). Raises FloatingPointError when a
         state is not finite (a growing mode).
         """
         n = R.shape[0] - 1
         k_out = np.arange(0, n + 1, every)
-        xi = np.empty((k_out.size, self.lam.size), dtype=complex)
+        # mode-major (one contiguous row per mode): each filter streams its own inputs and outputs
+        xi = np.empty((self.lam.size, k_out.size), dtype=complex)
         state = self.Vinv @ x0.astype(complex)
-        xi[0] = state
+        xi[:, 0] = state
         row = 1
-        for start in range(0, n, CHUNK):
-            stop = min(start + CHUNK, n)
-            w = R[start:stop] @ self.W0.T + R[start + 1 : stop + 1] @ self.W1.T   # w_k, k = start..stop-1
-            for Ri, Wi in zip(inner, self.W_inner):
-                w += Ri[start:stop] @ Wi.T
+        last_report = time.perf_counter()
+        # all inputs of a step side by side, (r_k, r_{k+1}, inner samples), in one complex product per chunk
+        W = np.hstack([self.W0, self.W1, *self.W_inner[: len(inner)]])
+        inputs = np.hstack([R[:-1], R[1:], *inner]).T.astype(complex)
+        chunk = int(np.clip(CHUNK_VALUES // max(self.lam.size, 1), 256, 8192))
+        for start in range(0, n, chunk):
+            stop = min(start + chunk, n)
+            w = W @ inputs[:, start:stop]   # w_k, k = start..stop-1
             steps = np.arange(start + 1, stop + 1)
             pick = np.flatnonzero(steps % every == 0)
             for j, lam in enumerate(self.lam):
-                y = lfilter([1.0], [1.0, -lam], w[:, j], zi=[lam * state[j]])[0]   # ξ_{start+1..stop}
-                xi[row : row + pick.size, j] = y[pick]
+                y = lfilter([1.0], [1.0, -lam], w[j], zi=[lam * state[j]])[0]   # ξ_{start+1..stop}
+                xi[j, row : row + pick.size] = y[pick]
                 state[j] = y[-1]
             row += pick.size
             if not np.all(np.isfinite(state)):
                 raise FloatingPointError(f"non-finite state at step {stop}")
+            if progress is not None and time.perf_counter() - last_report > 0.5:
+                progress(stop / n)
+                last_report = time.perf_counter()
         Vout = self.V if out is None else out @ self.V
-        return ((xi * self.weight) @ Vout.T).real, ((state * self.weight) @ self.V.T).real
+        return (Vout @ (xi * self.weight[:, None])).real.T, ((state * self.weight) @ self.V.T).real
 
 
-def energy_coordinates(Mr: np.ndarray, Kr: np.ndarray, n1: int) -> tuple[np.ndarray, np.ndarray]:
+def energy_coordinates(Mr: np.ndarray, Kr: np.ndarray, n1: int) -> tuple[np.ndarray, np.ndarray] | None:
     """(S, S⁻¹) of the energy coordinates (p̃, ṽ, z) = S (p, p', z): p̃ = U_K p, ṽ = U_M p', K = U_Kᵀ U_K.
 
     In these coordinates the free vibration of an undamped model is a rotation
     (|ξ|² is twice its energy), so its modal basis is orthonormal, cond(V) = 1.
-    When M or K is not symmetric positive definite (a rigid-body mode, a
-    closed loop), S = I.
+    None when M or K is not symmetric positive definite (a rigid-body mode, a
+    closed loop): then there is no energy norm to make the modes orthogonal.
     """
-    eye = np.eye(2 * Mr.shape[0] + n1)
     if not (_symmetric(Mr) and _symmetric(Kr)):
-        return eye, eye
+        return None
     try:
         S = la.block_diag(la.cholesky(Kr), la.cholesky(Mr), np.eye(n1))
     except la.LinAlgError:
-        return eye, eye
-    return S, la.solve_triangular(S, eye)
+        return None
+    return S, la.solve_triangular(S, np.eye(S.shape[0]))
+
+
+def scaled_eigen(X: np.ndarray, to: np.ndarray, back: np.ndarray):
+    """(λ, V, T, T⁻¹): X = T V diag(λ) V⁻¹ T⁻¹, T = back D, T⁻¹ = D⁻¹ to, D the balancing of to X back.
+
+    The one modal set-up of the Newmark step map and of the exact integrator: X is
+    brought to the coordinates y = ``to`` x, x = ``back`` y (the energy coordinates
+    of :func:`energy_coordinates`, with the constraint basis), balanced by powers of
+    two (LAPACK ``dgebal``, :func:`balanced`) and diagonalized once (``dgeev``).
+    """
+    Xs = to @ X @ back
+    d = balanced(Xs)   # D⁻¹ Xs D, D = diag(d)
+    lam, V = la.eig(Xs * d[None, :] / d[:, None])
+    return lam, V, back * d[None, :], to / d[:, None]
 
 
 def balanced(P: np.ndarray) -> np.ndarray:

@@ -13,12 +13,9 @@ are stepped with the same γ (the trapezoidal rule for γ = 1/2):
 z_{n+1} = z_n + h [(1 − γ) z'_n + γ z'_{n+1}].
 
 For a linear model the step is a fixed linear map of (state, r_n, r_{n+1});
-it is formed once (one LU factorization), restricted to the states that
-satisfy the constraints, diagonalized once and stepped mode by mode, O(n)
-per step (:mod:`flexsim.simulate.integrators.modal`); when its eigenvectors
-are ill-conditioned (a rigid-body mode's Jordan block) the dense map is
-applied in a tight loop instead. ``metadata["stats"]["linear_path"]`` says
-which ran.
+it is formed once (one LU factorization) and stepped mode by mode or in
+blocks of steps, O(n) or O(n²/L) per step and no Python loop per step
+(:mod:`flexsim.simulate.integrators.newmark_linear`).
 Nonlinear forces are handled by Newton iterations on the same matrix plus
 their Jacobians.
 
@@ -41,12 +38,11 @@ import numpy as np
 import scipy.linalg as la
 
 from flexsim.errors import IntegrationError
-from flexsim.linear.statespace import constraint_basis
 from flexsim.model.form import Model
 from flexsim.registry import Parameter
 from flexsim.result import Result
 from flexsim.simulate.integrators.base import InputFunction, initial_coordinates, register_integrator
-from flexsim.simulate.integrators.modal import ModalRecurrence, balanced, energy_coordinates
+from flexsim.simulate.integrators.newmark_linear import NewmarkLinearPath
 
 #: progress(fraction_done, t) is called about twice a second on long runs
 ProgressCallback = Callable[[float, float], None]
@@ -80,7 +76,7 @@ class _Blocks:
         return cls(**{name: model.block(name) for name in cls.__dataclass_fields__})
 
 
-class NewmarkFamily:
+class NewmarkFamily(NewmarkLinearPath):
     """Shared machinery of :class:`Newmark` and :class:`HHTAlpha`.
 
     Parameters
@@ -357,154 +353,6 @@ class NewmarkFamily:
         n2, m, n1 = self.sizes
         i = np.cumsum([0, n2, n2, n2, m, n1, n1])
         return [slice(i[k], i[k + 1]) for k in range(6)]
-
-    def _check_stable(self, P: np.ndarray, rho: float | None = None) -> None:
-        """Reject a linear recurrence that grows: spectral radius of P (or ``rho``) beyond 1."""
-        rho = np.max(np.abs(la.eigvals(P))) if rho is None else rho
-        if rho > 1.0 + 1e-8:
-            self.status = "failed"
-            if self.beta >= 0.5 * self.gamma >= 0.25:
-                raise IntegrationError(
-                    f"{self.name}: the model itself is unstable (the scheme is unconditionally stable, yet its "
-                    f"step map grows: spectral radius {rho:.6f} at h = {self.h:g} s); check the controller and its gains"
-                )
-            raise IntegrationError(
-                f"{self.name}: the step h = {self.h:g} s is unstable for this model (spectral radius {rho:.6f} > 1); "
-                "use a smaller solver.dt or the average-acceleration Newmark scheme"
-            )
-
-    def _lifting(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(L, L_r, E): s = L x + L_r r for x = (q, v, z) with consistent (a, mu, z'), and x = E s.
-
-        With the equations collocated at t_{n+1} (alpha = 0) every step leaves
-        (a, mu, z') consistent with (q, v, z, r), so the step map acts on x alone.
-        """
-        b = self.blocks
-        n2, m, n1 = self.sizes
-        mp = self.m_pos
-        nr = self.model.nr
-        A0 = np.block([[b.M, -b.F_mu], [b.G, np.zeros((mp, m))], [b.H_a, b.H_mu]])
-        lu = la.lu_factor(A0)
-        nx = 2 * n2 + n1
-        # right-hand sides for unit q, v, z (columns of x) and unit r
-        top_x = np.hstack([-b.K, -b.C, b.F_z])
-        alg_x = np.hstack([-b.H_q, np.zeros((self.model.m_alg, n2)), -b.H_z])
-        sol_x = la.lu_solve(lu, np.vstack([top_x, np.zeros((mp, nx)), alg_x]))
-        sol_r = la.lu_solve(lu, np.vstack([b.B, np.zeros((mp, nr)), b.H_r]))
-        a_x, mu_x = sol_x[:n2], sol_x[n2:]
-        a_r, mu_r = sol_r[:n2], sol_r[n2:]
-        zdot_x = np.hstack([b.A_zq, b.A_zv, b.A_z]) + b.A_za @ a_x + b.A_zmu @ mu_x
-        zdot_r = b.B_z + b.A_za @ a_r + b.A_zmu @ mu_r
-        eye_q = np.hstack([np.eye(n2), np.zeros((n2, n2 + n1))])
-        eye_v = np.hstack([np.zeros((n2, n2)), np.eye(n2), np.zeros((n2, n1))])
-        eye_z = np.hstack([np.zeros((n1, 2 * n2)), np.eye(n1)])
-        L = np.vstack([eye_q, eye_v, a_x, mu_x, eye_z, zdot_x])
-        L_r = np.vstack([np.zeros((2 * n2, nr)), a_r, mu_r, np.zeros((n1, nr)), zdot_r])
-        sl = self._slices()
-        keep = np.concatenate([np.arange(sl[0].start, sl[1].stop), np.arange(sl[4].start, sl[4].stop)])
-        E = np.zeros((nx, self.state.size))
-        E[np.arange(nx), keep] = 1.0
-        return L, L_r, E
-
-    def _run_linear(self, n_steps, R, every, states, progress, project=None) -> None:
-        """Step a linear model; fill ``states`` with the states (or ``project`` @ states) at the outputs."""
-        wall0 = _time.perf_counter()
-        P, Q0, Q1 = self.linear_step_matrices()
-        lift = None
-        if self.alpha == 0.0:
-            L, L_r, E = self._lifting()
-            P, Q0, Q1 = E @ P @ L, E @ (P @ L_r + Q0), E @ Q1
-            lift = (L, L_r, E)
-        s0 = self.state.copy() if lift is None else lift[2] @ self.state
-        modal = self._modal(P, Q0, Q1, lifted=lift is not None)
-        if modal is not None:
-            rec, T, Tinv = modal
-            self._check_stable(P, rec.spectral_radius)
-            wall1 = _time.perf_counter()
-            # the outputs read x = T ξ (lifted: the full state L x + L_r r) through ``project``
-            out = None
-            if project is not None:
-                out = (project @ lift[0] if lift is not None else project) @ T
-            try:
-                X, s = rec.run(Tinv @ s0, R, every, out=out)
-            except FloatingPointError:
-                self.status = "failed"
-                self.message = "non-finite state"
-                raise IntegrationError(self.message + ": reduce the time step") from None
-            X, s = (X if out is not None else X @ T.T), T @ s
-            self.stats["linear_path"] = "modal"
-            self.stats["eigenvector_condition"] = rec.condition
-            if progress is not None:
-                progress(1.0, self.t + n_steps * self.h)
-        else:
-            self._check_stable(P)
-            wall1 = _time.perf_counter()
-            X, s = self._dense_recurrence(P, Q0, Q1, s0, n_steps, R, every, progress)
-            self.stats["linear_path"] = "dense"
-        # setup: step matrices, lifting, eigen-decomposition (O(n³) once); stepping: the recurrence
-        self.stats["setup_time"] = wall1 - wall0
-        self.stats["stepping_time"] = _time.perf_counter() - wall1
-        Rk = R[::every][: X.shape[0]]
-        if modal is not None and project is not None:
-            states[:] = X if lift is None else X + Rk @ (project @ lift[1]).T
-        else:
-            full = X if lift is None else X @ lift[0].T + Rk @ lift[1].T
-            states[:] = full if project is None else full @ project.T
-        if lift is not None:
-            s = lift[0] @ s + lift[1] @ R[-1]
-        states[0] = self.state if project is None else project @ self.state
-        self.state = s
-        self.t = self.t + n_steps * self.h
-        self.r_now = R[-1]
-        self.stats["steps"] += n_steps
-
-    def _modal(self, P, Q0, Q1, lifted: bool):
-        """(ModalRecurrence, T, Tinv) of the step map in coordinates ξ = Tinv x, x = T ξ; or None (dense path).
-
-        With the lifting, x = (q, v, z) and every step leaves G q = G v = 0, so
-        x = diag(Z, Z, I) (p, p', z) with Z the orthonormal null-space basis of
-        G; this removes the zero eigenvalues of the constrained coordinates.
-        Then (p, p', z) are scaled so that the eigenvectors are well
-        conditioned: by the energy norm, p̃ = L_Kᵀ p, ṽ = L_Mᵀ p' with the
-        Cholesky factors of the reduced K and M when both are symmetric
-        positive definite (the undamped step map is then orthogonal, cond = 1),
-        otherwise by a diagonal balancing (LAPACK ``dgebal``).
-        """
-        nx = P.shape[0]
-        T, Tinv = np.eye(nx), np.eye(nx)
-        if lifted:
-            n2, _, n1 = self.sizes
-            Z = constraint_basis(self.blocks.G) if self.m_pos else np.eye(n2)
-            T = la.block_diag(Z, Z, np.eye(n1))
-            S, Sinv = energy_coordinates(Z.T @ self.blocks.M @ Z, Z.T @ self.blocks.K @ Z, n1)
-            T, Tinv = T @ Sinv, S @ T.T
-        Pr = Tinv @ P @ T
-        scale = balanced(Pr)   # D⁻¹ Pr D, D = diag(scale)
-        Pr = Pr * scale[None, :] / scale[:, None]
-        T, Tinv = T * scale[None, :], Tinv / scale[:, None]
-        rec = ModalRecurrence.of(Pr, Tinv @ Q0, Tinv @ Q1)
-        return None if rec is None else (rec, T, Tinv)
-
-    def _dense_recurrence(self, P, Q0, Q1, s, n_steps, R, every, progress):
-        """s_{k+1} = P s_k + Q0 r_k + Q1 r_{k+1} by the dense product, in chunks (the fallback)."""
-        out = [s.copy()]
-        chunk = 2048
-        last = _time.perf_counter()
-        for start in range(0, n_steps, chunk):
-            stop = min(start + chunk, n_steps)
-            W = R[start:stop] @ Q0.T + R[start + 1 : stop + 1] @ Q1.T
-            for j in range(stop - start):
-                s = P @ s + W[j]
-                if (start + j + 1) % every == 0:
-                    out.append(s)
-            if not np.all(np.isfinite(s)):
-                self.status = "failed"
-                self.message = f"non-finite state at t = {self.t + stop * self.h:.6g} s"
-                raise IntegrationError(self.message + ": reduce the time step")
-            if progress is not None and _time.perf_counter() - last > 0.5:
-                progress(stop / n_steps, self.t + stop * self.h)
-                last = _time.perf_counter()
-        return np.array(out), s
 
     def _run_general(self, n_steps, every, states, progress) -> None:
         states[0] = self.state
