@@ -134,6 +134,27 @@ def test_mu_tip_feedback_of_a_tip_error_is_eq_39(params, mu):
     np.testing.assert_allclose(got, expected, rtol=1e-10, atol=1e-14)
 
 
+def test_mu_tip_kinematics_are_the_rigid_arms_and_the_path_cache_is_exact(params):
+    """The scalar F(θ, 0), J_θ(θ, 0) of mu_tip equal kinematics.forward/jacobian to round-off, and output at
+    times met before (the cache of the path, for implicit steps) equals a fresh controller's output."""
+    ctrl = dm.MuTipPD({})
+    p = ctrl_params(params, mu=0.0)  # ρ_μ = F(θ, 0): the rigid part alone
+    props = kinematics.TwoLinkProperties.from_params(params)
+    rng = np.random.default_rng(3)
+    for theta in rng.uniform(-3, 3, size=(5, 2)):
+        y = {"joint_angle_1": theta[0], "joint_angle_2": theta[1], "joint_rate_1": 0.3, "joint_rate_2": -0.2,
+             "tip_x": 0.0, "tip_y": 0.0, "tip_x_rate": 0.0, "tip_y_rate": 0.0}
+        rho_mu, rho_mu_rate, J = ctrl.mu_tip(y, p)
+        np.testing.assert_allclose(rho_mu, kinematics.forward(props, theta), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(J, kinematics.jacobian(props, theta), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(rho_mu_rate, J @ [0.3, -0.2], rtol=0, atol=1e-15)
+    times = [0.1, 2.0, 0.1, 3.3] + list(np.linspace(0, 6, 20)) + [2.0]
+    y = _state_on_path(props, 1.0)
+    outs = [ctrl.output(t, np.zeros(0), y, p) for t in times]
+    for t, out in zip(times, outs):
+        assert out == dm.MuTipPD({}).output(t, np.zeros(0), y, dict(p))
+
+
 def test_controllers_are_registered_with_documented_parameters():
     for name, cls in (("rigid_inverse_dynamics", dm.RigidInverseDynamics), ("mu_tip_pd", dm.MuTipPD)):
         assert CONTROLLERS[name] is cls
@@ -148,7 +169,7 @@ def test_controllers_are_registered_with_documented_parameters():
                                              ("damaren1998_mu_tip_pd", "mu_tip_pd")])
 def test_scenarios_have_the_papers_values(name, controller):
     sc = scenario.load(SCENARIOS / f"{name}.toml")
-    assert sc.model.arm == "two_link" and sc.solver["backend"] == "exudyn"
+    assert sc.model.arm == "two_link" and sc.solver["backend"] == "exudyn" and sc.solver["model"] == "nonlinear"
     assert sc.controller["name"] == controller
     assert sc.controller["theta_d"] == pytest.approx(THETA_D, rel=1e-15)
     assert sc.controller["duration"] == T and sc.solver["t_end"] == 10.0

@@ -134,9 +134,21 @@ class RigidInverseDynamics(Controller):
         theta, rate, accel, _, _ = self.trajectory(t, params)
         return self._inverse_dynamics(self.props(params), theta, rate, accel)
 
+    def along(self, t: float, params: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(τ_inv, ρ_d, ρ_d') at t, kept for the last few times: an implicit integrator asks for the
+        same stage times at every Newton iteration (a function of t and ``params`` only)."""
+        times = self._cached("along", params, dict)
+        entry = times.get(t)
+        if entry is None:
+            theta, rate, accel, rho_d, rho_d_rate = self.trajectory(t, params)
+            entry = (self._inverse_dynamics(self.props(params), theta, rate, accel), rho_d, rho_d_rate)
+            if len(times) >= 8:
+                times.clear()
+            times[t] = entry
+        return entry
+
     def output(self, t: float, xc: np.ndarray, y: dict, params: dict) -> dict:
-        theta, rate, accel, rho_d, _ = self.trajectory(t, params)
-        tau = self._inverse_dynamics(self.props(params), theta, rate, accel)
+        tau, rho_d, _ = self.along(t, params)
         return {"joint_torque_1": tau[0], "joint_torque_2": tau[1],
                 "tip_x_reference": rho_d[0], "tip_y_reference": rho_d[1]}
 
@@ -172,18 +184,22 @@ class MuTipPD(RigidInverseDynamics):
         """(ρ_μ, ρ_μ', J_θ(θ, 0)) from the measured tip and joints (eq. 39's approximations)."""
         mu = float(params["mu"])
         props = self.props(params)
-        theta = np.array([y["joint_angle_1"], y["joint_angle_2"]])
+        t1, t2 = float(y["joint_angle_1"]), float(y["joint_angle_2"])
         rate = np.array([y["joint_rate_1"], y["joint_rate_2"]])
         rho = np.array([y["tip_x"], y["tip_y"]])
         rho_rate = np.array([y["tip_x_rate"], y["tip_y_rate"]])
-        J = kinematics.jacobian(props, theta)
-        rho_mu = mu * rho + (1.0 - mu) * kinematics.forward(props, theta)
+        # F(θ, 0) and J_θ(θ, 0) of kinematics.forward and .jacobian, in scalars: the controller runs at
+        # every Newton iteration of an implicit step, where the array versions cost ~0.2 ms a call
+        l1, l2 = props.length
+        c1, s1, c12, s12 = math.cos(t1), math.sin(t1), math.cos(t1 + t2), math.sin(t1 + t2)
+        F = np.array([l1 * c1 + l2 * c12, l1 * s1 + l2 * s12])
+        J = np.array([[-l1 * s1 - l2 * s12, -l2 * s12], [l1 * c1 + l2 * c12, l2 * c12]])
+        rho_mu = mu * rho + (1.0 - mu) * F
         rho_mu_rate = mu * rho_rate + (1.0 - mu) * (J @ rate)
         return rho_mu, rho_mu_rate, J
 
     def output(self, t: float, xc: np.ndarray, y: dict, params: dict) -> dict:
-        theta, rate, accel, rho_d, rho_d_rate = self.trajectory(t, params)
-        tau = self._inverse_dynamics(self.props(params), theta, rate, accel)
+        tau, rho_d, rho_d_rate = self.along(t, params)
         rho_mu, rho_mu_rate, J = self.mu_tip(y, params)
         Kp, Kd = self.gains(params)
         tau = tau - J.T @ (Kd @ (rho_mu_rate - rho_d_rate) + Kp @ (rho_mu - rho_d))

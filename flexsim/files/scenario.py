@@ -29,7 +29,7 @@ SCHEMA: dict[str, dict[str, tuple[type, ...]]] = {
                 "perturbation": (dict,), "perturbation_shape": (str,)},
     "solver": {"backend": (str,), "integrator": (str,), "dt": (int, float), "t_end": (int, float),
                "elements": (int,), "beta": (int, float), "gamma": (int, float), "spectral_radius": (int, float),
-               "compensator_modes": (int,)},
+               "compensator_modes": (int,), "model": (str,), "modes": (int,)},
     "outputs": {"channels": (list,), "every": (int,), "fields": (bool,)},
 }
 INITIAL_STATES = ("rest", "equilibrium")

@@ -31,6 +31,7 @@ from flexsim.model.form import Model
 from flexsim.result import Result
 from flexsim.simulate.driver import input_function, simulate, stop_at_nonfinite
 from flexsim.simulate.initial import InitialState, initial_state
+from flexsim.simulate import two_link_run
 
 #: integrator options a scenario's ``[solver]`` table may carry
 INTEGRATOR_OPTIONS = ("beta", "gamma", "spectral_radius")
@@ -63,7 +64,8 @@ class ResolvedScenario:
     backend, integrator, dt, t_end, integrator_options
         Solver settings [s].
     backend_options
-        Settings of the backend (:class:`flexsim.backends.exudyn.ExudynOptions`), None on the custom one.
+        Settings of the backend (:class:`flexsim.backends.exudyn.ExudynOptions`), of the nonlinear two-link
+        arm on the custom one (:class:`flexsim.simulate.two_link_run.NonlinearOptions`), else None.
     output_every, channels, keep_states
         Outputs: every k-th step, the channels (all when None), the coordinates and fields.
     provenance
@@ -108,7 +110,8 @@ def resolve(sc: scenario_mod.Scenario) -> ResolvedScenario:
     base = Path(sc.path).parent if sc.path else Path(".")
     solver = sc.solver
     backend = solver["backend"]
-    if backend == "exudyn" and sc.model.effects:
+    nonlinear = two_link_run.nonlinear_model(solver, sc.model.arm, where)
+    if (backend == "exudyn" or nonlinear) and sc.model.effects:
         names = [e.get("name") for e in sc.model.effects]
         raise ScenarioError(located(where, "model", f"effects {names} of the model file are not modelled by the exudyn "
                                     "backend; run with solver.backend = \"custom\" or remove them"))
@@ -120,7 +123,12 @@ def resolve(sc: scenario_mod.Scenario) -> ResolvedScenario:
     _check_channels(sc, plant, where)
     controller = resolve_controller(sc.controller, where, base) if sc.controller else None
     model, info, backend_options = plant, {}, None
-    if backend == "custom":
+    if nonlinear:  # the nonlinear two-link arm: the controller called as on a backend (two_link_run)
+        table = {k: v for k, v in sc.initial.items() if k not in ("perturbation", "perturbation_shape")}
+        initial = initial_state(plant, table, where, coordinates=False)
+        backend_options = two_link_run.options_for(solver, int(sc.model.elements), sc.initial.get("perturbation", {}),
+                                                   where)
+    elif backend == "custom":
         try:
             if controller is not None:
                 model, signals, info = close(plant, controller, signals)
@@ -180,7 +188,12 @@ def _wrong_arm(sc: scenario_mod.Scenario, exc: KeyError, where: str) -> Scenario
 
 def execute(rs: ResolvedScenario, progress=None) -> Result:
     """Run a resolved scenario on its backend; the Result's metadata says how it was obtained."""
-    if rs.backend == "custom":
+    if isinstance(rs.backend_options, two_link_run.NonlinearOptions):
+        result = two_link_run.simulate(rs.params, rs.controller, rs.signals, rs.t_end, rs.dt, rs.backend_options,
+                                       output_every=rs.output_every, channels=rs.channels,
+                                       keep_states=rs.keep_states, progress=progress)
+        controller_info = result.metadata.get("controller", {})
+    elif rs.backend == "custom":
         x0 = rs.initial
         result = simulate(
             rs.model, rs.signals, rs.t_end, rs.dt, integrator=rs.integrator, options=rs.integrator_options,
@@ -201,7 +214,9 @@ def execute(rs: ResolvedScenario, progress=None) -> Result:
     result.metadata.update(rs.provenance)
     result.metadata.update({"controller": controller_info, "initial_state": rs.initial.state,
                             "flexsim_version": __version__})
-    result.metadata.setdefault("solver", {}).update(rs.solver)
+    # the nonlinear arm keeps its own integrator's settings over the scenario's (those of the exudyn backend)
+    own = dict(result.metadata.get("solver", {})) if isinstance(rs.backend_options, two_link_run.NonlinearOptions) else {}
+    result.metadata.setdefault("solver", {}).update({**rs.solver, **own})
     if "field_coordinates" in rs.model.info and rs.keep_states:
         result.metadata["field_coordinates"] = {k: np.asarray(v).tolist()
                                                 for k, v in rs.model.info["field_coordinates"].items()}

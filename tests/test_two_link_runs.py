@@ -1,0 +1,181 @@
+"""Damaren's scenarios on the custom backend's nonlinear two-link arm (flexsim.simulate.two_link_run): its
+sensors, the runner's path against simulate_two_link, the orders of the two controller couplings, the channels
+of the exudyn backend, the archive and the Figs 7-8 layout, bad input; (slow) the 10 s runs and the study."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import flexsim.controllers.damaren1998  # noqa: F401  (registers the controllers)
+from flexsim.controllers.base import Controller
+from flexsim.errors import PluginError, ScenarioError
+from flexsim.files import archive, modelfile, scenario
+from flexsim.model.flexible.arm import two_link_arm
+from flexsim.simulate import runner, two_link_run
+from flexsim.simulate.two_link_nonlinear import simulate_two_link
+
+from conftest import MODELS, SCENARIOS
+
+FEEDFORWARD = SCENARIOS / "damaren1998_feedforward.toml"
+MU_TIP = SCENARIOS / "damaren1998_mu_tip_pd.toml"
+CUSTOM = {"solver.backend": "custom"}
+
+
+@pytest.fixture(scope="module")
+def params():
+    return dict(modelfile.load(MODELS / "damaren1998.toml").params)
+
+
+def resolved(path, overrides=None, coupling=None):
+    rs = runner.resolve(scenario.load(path, {**CUSTOM, **(overrides or {})}))
+    assert isinstance(rs.backend_options, two_link_run.NonlinearOptions)
+    if coupling is not None:
+        rs = replace(rs, backend_options=replace(rs.backend_options, coupling=coupling))
+    return rs
+
+
+def test_tip_kinematics_are_the_arms_tip_and_its_time_derivative(params):
+    """ρ equals TwoLinkArm.tip_position (its own code, by the integration matrices) to round-off; ρ' equals the
+    fourth-order central difference of that tip along v, whose error is O(ε⁴) plus round-off 1e-16/ε = 1e-11 at
+    ε = 1e-5 (the second-order one leaves 7e-9 relative here): tolerance 1e-9 relative. Tip slopes up to ~0.3 rad."""
+    arm = two_link_arm(params, 4, 6)
+    rng = np.random.default_rng(7)
+    q = rng.normal(size=(3, arm.n)) * np.r_[1.0, 1.0, np.full(arm.n - 2, 0.05)]
+    v = rng.normal(size=(3, arm.n)) * np.r_[2.0, 2.0, np.full(arm.n - 2, 0.5)]
+    tip, rate = two_link_run.tip_kinematics(arm, q, v)
+    np.testing.assert_allclose(tip, arm.tip_position(q), rtol=0, atol=1e-14)
+    eps = 1e-5
+    f = {k: arm.tip_position(q + k * eps * v) for k in (-2, -1, 1, 2)}
+    fd = (f[-2] - 8 * f[-1] + 8 * f[1] - f[2]) / (12 * eps)
+    np.testing.assert_allclose(rate, fd, rtol=0, atol=1e-9 * np.abs(rate).max())
+    assert np.abs(q[:, 2:] @ arm.Phi).max() > 0.1, "the links must be bent for the test to mean anything"
+
+
+def test_feedforward_run_is_simulate_two_link_under_the_controllers_torques(params):
+    """No sensors: the runner's path steps the arm with τ_inv(t) at the stage times, as simulate_two_link does with
+    the same callable: the same method on the same equations, so equal to round-off (1e-12 rad, m)."""
+    rs = resolved(FEEDFORWARD, {"solver.t_end": 0.15, "outputs.every": 10})
+    result = runner.execute(rs)
+    assert result.success, result.message
+    ctrl = rs.controller
+    plant = {**rs.params, **ctrl.params}
+    direct = simulate_two_link(rs.params, lambda t: ctrl.feedforward(t, plant), 0.15, rs.dt, elements=4, modes=8,
+                               output_every=10)
+    for name in ("joint_angle_1", "joint_angle_2", "tip_x", "tip_y", "joint_torque_1"):
+        np.testing.assert_allclose(result.channels[name], direct.channels[name], rtol=0, atol=1e-12, err_msg=name)
+    assert result.metadata["solver"]["integrator"] == "gauss_legendre"
+    assert result.metadata["controller"]["called_from"].startswith("stage times")
+
+
+@pytest.fixture(scope="module")
+def mu_tip_runs():
+    """The first 0.2 s of the μ-tip PD loop on the 2 s slew of docs/two_link_nonlinear.md (root moments to 4 N m;
+    a 0.2 s slew would fold these EI = 1 N m² links), 2 elements and 4 modes per link, at several steps, the
+    controller in the stage equations (implicit) and sampled with a hold."""
+    runs = {}
+    for coupling, steps in (("implicit", (2e-3, 1e-3, 2.5e-4)), ("sampled", (2e-3, 1e-3))):
+        for dt in steps:
+            rs = resolved(MU_TIP, {"controller.duration": 2.0, "solver.t_end": 0.2, "solver.dt": dt, "mesh.elements": 2,
+                                   "outputs.every": int(round(1e-2 / dt))}, coupling)
+            result = runner.execute(rs)
+            assert result.success, result.message
+            runs[coupling, dt] = result
+    return runs
+
+
+def test_controller_in_the_stage_equations_keeps_order_four(mu_tip_runs):
+    """Implicit coupling: the closed loop is one smooth ODE, so Gauss-Legendre's order 4 holds: the joint angles
+    and the tip against h = 2.5e-4 s fall by 2^4 from h = 2e-3 to 1e-3 s (the reference's own error is 1/8^4 of
+    the coarsest); observed order within 4 ± 0.5."""
+    ref = mu_tip_runs["implicit", 2.5e-4]
+    for name in ("joint_angle_1", "joint_angle_2", "tip_x", "tip_y"):
+        e = [np.abs(mu_tip_runs["implicit", h].channels[name] - ref.channels[name]).max() for h in (2e-3, 1e-3)]
+        order = np.log2(e[0] / e[1])
+        assert 3.5 < order < 4.5, f"{name}: errors {e[0]:.2e}, {e[1]:.2e}, order {order:.2f}"
+
+
+def test_sampled_controller_is_a_first_order_delay(mu_tip_runs):
+    """Sampled coupling: the sensors of t_n held over the step delay the loop by h: its difference to the implicit
+    loop at the same step is O(h) and halves with h (observed order within 1 ± 0.2), and is much larger than the
+    implicit loop's own error at these steps."""
+    d = [np.abs(mu_tip_runs["sampled", h].channels["tip_y"] - mu_tip_runs["implicit", h].channels["tip_y"]).max()
+         for h in (2e-3, 1e-3)]
+    order = np.log2(d[0] / d[1])
+    assert 0.8 < order < 1.2, f"sampled - implicit: {d[0]:.2e}, {d[1]:.2e} m, order {order:.2f}"
+    own = np.abs(mu_tip_runs["implicit", 1e-3].channels["tip_y"] - mu_tip_runs["implicit", 2.5e-4].channels["tip_y"]).max()
+    assert d[1] > 100 * own
+
+
+#: the channels of the exudyn backend's run of the μ-tip scenario, in its order (backends/exudyn/run.py: the arm's
+#: channels, its inputs, then the controller's extra outputs)
+EXUDYN_CHANNELS = ["joint_angle_1", "joint_angle_2", "joint_rate_1", "joint_rate_2", "tip_x", "tip_y", "tip_x_rate",
+                   "tip_y_rate", "root_moment_1", "root_moment_2", "joint_torque_1", "joint_torque_2",
+                   "tip_x_reference", "tip_y_reference"]
+
+
+def test_run_has_the_channels_of_the_exudyn_backend(mu_tip_runs):
+    result = mu_tip_runs["sampled", 2e-3]
+    assert list(result.channels) == EXUDYN_CHANNELS
+    assert result.units["tip_x_rate"] == "m/s" and result.units["tip_x_reference"] == "m"
+    assert result.roles["joint_torque_1"] == "input" and result.roles["tip_x"] == "output"
+
+
+def test_channel_list_is_the_exudyn_runs():
+    """The same scenario on the exudyn backend, 20 ms: the same channels, units and roles."""
+    pytest.importorskip("exudyn")
+    sc = scenario.load(MU_TIP, {"solver.t_end": 0.02, "mesh.elements": 2, "outputs.every": 1})
+    theirs = runner.run(sc)
+    ours = runner.run(scenario.load(MU_TIP, {**CUSTOM, "solver.t_end": 0.02, "mesh.elements": 2, "outputs.every": 1}))
+    assert list(theirs.channels) == EXUDYN_CHANNELS == list(ours.channels)
+    assert theirs.units == ours.units and theirs.roles == ours.roles
+    # 20 ms of a 5 s slew from rest: both arms barely moved, the same way (their discretizations differ: 2 ANCF
+    # elements of finite EA against 2 Hermite elements of inextensible links)
+    np.testing.assert_allclose(ours.channels["tip_x"], theirs.channels["tip_x"], rtol=0, atol=1e-6)
+
+
+def test_archive_round_trip_and_damaren_layout(tmp_path, mu_tip_runs):
+    """The custom run's archive plots in Damaren's Figs 7-8 layout: tip error, tip path, joint rates (recorded)."""
+    from flexsim.plots import runs as plotting
+
+    path = archive.write(mu_tip_runs["sampled", 2e-3], tmp_path / "mu_tip.h5")
+    loaded = archive.load(path)
+    assert list(loaded.channels) == EXUDYN_CHANNELS
+    np.testing.assert_array_equal(loaded.channels["tip_y_rate"], mu_tip_runs["sampled", 2e-3].channels["tip_y_rate"])
+    fig = plotting.figure([loaded])
+    error, tip_path, rates = fig.axes
+    assert error.get_ylabel() == r"tip error $|\rho - \rho_d|$ [m]"
+    assert [ln.get_linestyle() for ln in tip_path.get_lines()] == ["-", "--"]
+    assert "differentiated" not in rates.get_title()  # both joint rates are recorded channels
+
+
+def test_bad_model_option_is_one_line():
+    with pytest.raises(ScenarioError, match=r"solver\.model: unknown model 'nonlinera'; allowed: linearized, nonlinear"):
+        runner.resolve(scenario.load(MU_TIP, {**CUSTOM, "solver.model": "nonlinera"}))
+    with pytest.raises(ScenarioError, match=r"solver\.model: \"nonlinear\" is the two-link arm at large motion"):
+        runner.resolve(scenario.load(SCENARIOS / "liu2016_open_loop.toml", {"solver.model": "nonlinear"}))
+    with pytest.raises(ScenarioError, match=r"solver\.modes: must be a whole number from 2 to 2 × elements = 8"):
+        runner.resolve(scenario.load(MU_TIP, {**CUSTOM, "solver.modes": 9}))
+
+
+class _Integrating(Controller):
+    name = "integrating_test"
+    nstates = 1
+    sensors = ("joint_angle_1",)
+    actuators = ("joint_torque_1",)
+
+
+class _RootMoment(Controller):
+    name = "root_moment_test"
+    sensors = ("root_moment_1",)
+    actuators = ("joint_torque_1",)
+
+
+def test_controllers_the_nonlinear_run_cannot_call_are_refused(params):
+    arm = two_link_arm(params, 2, 4)
+    with pytest.raises(PluginError, match="has states.*solver.backend = \"exudyn\""):
+        two_link_run.ControlLaw(arm, _Integrating({}), {}, params)
+    with pytest.raises(PluginError, match=r"reads \['root_moment_1'\].*its sensors: \['joint_angle_1'"):
+        two_link_run.ControlLaw(arm, _RootMoment({}), {}, params)
