@@ -8,6 +8,13 @@ mesh (:mod:`flexsim.studies.refinement`), which needs no exact solution. For a
 scenario of the Liu force-control loop: the closed-loop response and poles as
 elements and step are refined together; for any other scenario, the mesh
 study of its model.
+
+``--model nonlinear`` (two-link arm; implied by a scenario with ``solver.model = "nonlinear"`` on the custom
+backend): the nonlinear arm at large motion (:mod:`flexsim.simulate.two_link_run`) refined in its mesh, its
+mode count and its step, each against the finest level, with observed orders
+(:func:`flexsim.studies.refinement.nonlinear_self_study`), on the open-loop 90° slew (a model file) or the
+scenario's closed loop; and the energy balance of the free undamped arm
+(:func:`flexsim.studies.refinement.free_arm_energy`).
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ from flexsim.errors import FlexsimError
 from flexsim.files import modelfile, scenario
 from flexsim.files.targets import is_scenario
 from flexsim.model.arms import ARMS
+from flexsim.simulate import runner, two_link_run
 from flexsim.studies import convergence, refinement
 from flexsim.studies.poles import exact_loop_poles
 
@@ -34,20 +42,28 @@ def add_parser(sub) -> None:
                         "solution; 2,4,8,16,32 against the finest mesh)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a model parameter (link.EI=3.0), or a scenario key for a scenario file")
+    p.add_argument("--model", choices=("linearized", "nonlinear"),
+                   help="two-link arm: the linearized frequency study (default for a model file) or the nonlinear "
+                        "arm's time study (default for a scenario with solver.model = \"nonlinear\" on the custom backend)")
+    p.add_argument("--modes", metavar="M1,M2,...", help="nonlinear study: mode counts per link (default 6,8,10,12,14)")
+    p.add_argument("--dt", type=float, help="nonlinear study: coarsest step [s] (default 1e-3 for a model file, the "
+                                            "scenario's solver.dt); the step study halves it twice")
+    p.add_argument("--t-end", type=float, help="nonlinear study: length of each run [s] (default 1 s of the slew "
+                                               "for a model file, the scenario's solver.t_end)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 
 
-def _levels(text: str | None) -> tuple[int, ...] | None:
+def _levels(text: str | None, option: str = "--elements", example: str = "2,4,8,16") -> tuple[int, ...] | None:
     if text is None:
         return None
     try:
         levels = tuple(int(v) for v in text.split(","))
     except ValueError:
-        raise FlexsimError(f"--elements {text!r}: expected increasing integers, e.g. --elements 2,4,8,16") from None
+        raise FlexsimError(f"{option} {text!r}: expected increasing integers, e.g. {option} {example}") from None
     if len(levels) < 2 or levels[0] < 1 or any(b <= a for a, b in zip(levels, levels[1:])):
-        raise FlexsimError(f"--elements {text!r}: expected at least two increasing counts >= 1, e.g. 2,4,8,16")
+        raise FlexsimError(f"{option} {text!r}: expected at least two increasing counts >= 1, e.g. {example}")
     return levels
 
 
@@ -72,7 +88,11 @@ def run(args) -> int:
     if is_scenario(args.file):
         if args.integrator != "newmark":
             overrides = {**overrides, "solver.integrator": args.integrator}
+        if args.model == "nonlinear":
+            overrides = {"solver.backend": "custom", "solver.model": "nonlinear", **overrides}
         sc = scenario.load(args.file, overrides)
+        if args.model != "linearized" and two_link_run.nonlinear_model(sc.solver, sc.model.arm, sc.path or sc.name):
+            return run_nonlinear(args, sc.model, levels, runner.resolve(sc))
         if exact_loop_poles(sc, 1) is not None:
             if levels is not None:
                 raise FlexsimError("--elements: the closed-loop study refines elements and step together on its own "
@@ -83,6 +103,14 @@ def run(args) -> int:
     spec = modelfile.load(args.file)
     if overrides:
         spec = spec.with_overrides(overrides)
+    if args.model == "nonlinear":
+        if spec.arm != "two_link":
+            raise FlexsimError(f"--model nonlinear: the nonlinear model is the two-link arm's; {spec.path or spec.name} "
+                               f"is a {spec.arm} arm")
+        if spec.effects:
+            raise FlexsimError(f"--model nonlinear: effects {[e.get('name') for e in spec.effects]} of "
+                               f"{spec.path or spec.name} are not modelled by the nonlinear two-link arm")
+        return run_nonlinear(args, spec, levels, None)
     if not _has_exact(spec):
         return run_self(args, spec, levels)
     _stage(args, f"frequency study: {len(levels or convergence.ELEMENT_LEVELS)} meshes")
@@ -149,4 +177,63 @@ def run_loop(args, sc) -> int:
               + f"  {study['pole_relative_error'][k]:.2e}")
     print("  units: " + ", ".join(f"{n} [{u}]" for n, u in study["units"].items()))
     print(f"  exact overshoot of the contact force: {study['exact_overshoot']:.4e} N")
+    return 0
+
+
+def run_nonlinear(args, spec, levels, resolved) -> int:
+    """Mesh, mode-count and step study of the nonlinear two-link arm against its finest levels, and its energy."""
+    modes = _levels(args.modes, "--modes", "6,8,10,12") or refinement.NONLINEAR_MODES
+    elements = levels or refinement.NONLINEAR_ELEMENTS
+    if resolved is None:
+        dt, t_end = args.dt or 1e-3, args.t_end or 1.0
+        run = refinement.slew_run(dict(spec.params), t_end=t_end)
+        what = f"open-loop 90-degree slew (flexsim.simulate.slew), {t_end:g} s"
+    else:
+        dt, t_end = args.dt or resolved.dt, args.t_end or resolved.t_end
+        run = refinement.scenario_run(resolved, t_end=t_end)
+        name = resolved.controller.name if resolved.controller is not None else "open loop"
+        what = (f"scenario {resolved.provenance.get('name')} ({name}, controller coupling "
+                f"{resolved.backend_options.coupling}), {t_end:g} s")
+    modes_elements = max(elements[-2] if len(elements) > 2 else elements[-1], (modes[-1] + 1) // 2)
+    _stage(args, f"nonlinear study of {spec.name}: {what}; {len(elements) + len(modes) + 3} runs")
+    progress = Progress(enabled=not args.quiet)
+    try:
+        study = refinement.nonlinear_self_study(run, dt, elements=elements, modes=modes, modes_elements=modes_elements,
+                                                progress=progress)
+    except ValueError as exc:
+        raise FlexsimError(f"converge --model nonlinear: {exc}") from None
+    finally:
+        progress.close()
+    _stage(args, "energy of the free undamped arm")
+    energy = refinement.free_arm_energy(dict(spec.params))
+    _stage(args, "done")
+    study["input"] = what
+    if args.json:
+        print_json({"nonlinear_study": study, "energy_study": energy})
+        return 0
+    channels = study["channels"]
+    print(f"Nonlinear two-link study of {spec.name} ({what}), each level against the finest: "
+          "max over time of |y - y_finest|")
+    headers = {"mesh": ("elements", f"{study['mesh']['modes']} modes, dt = {study['mesh']['dt']:g} s"),
+               "modes": ("modes", f"{study['modes']['elements']} elements, dt = {study['modes']['dt']:g} s"),
+               "step": ("dt", f"{study['step']['elements']} elements, {study['step']['modes']} modes")}
+    for part, (key, setting) in headers.items():
+        part_study = study[part]
+        print(f"  {part} ({setting}):")
+        print(f"    {key:>9}  " + "  ".join(f"{n:>13}" for n in channels))
+        last = len(part_study[key]) - 1
+        for k, value in enumerate(part_study[key]):
+            label = f"{value:9.3e}" if key == "dt" else f"{value:9d}"
+            cells = [part_study["max_difference"][n][k] for n in channels]
+            text = "  ".join(f"{'(reference)' if k == last else '-':>13}" if c is None else f"{c:13.3e}" for c in cells)
+            flag = "" if part_study["success"][k] else f"  FAILED: {part_study['messages'][k]}"
+            print(f"    {label}  {text}{flag}")
+        print("    observed order: " + "; ".join(
+            f"{n} " + ", ".join("-" if o is None else f"{o:.2f}" for o in part_study["observed_order"][n])
+            for n in channels))
+    print(f"Energy of the free undamped arm ({energy['elements']} elements, {energy['modes']} modes, Newton tolerance "
+          f"{energy['tol']:g}; torque pulses for 0.1 s, then 0.4 s free): max |E/E0 - 1|")
+    for h, d, f in zip(energy["dt"], energy["relative_drift"], energy["strain_fraction"]):
+        print(f"    dt = {h:9.3e} s  " + ("FAILED" if d is None else f"{d:9.2e}  (strain energy up to {f:.0%} of E)"))
+    print("    observed order: " + ", ".join("-" if o is None else f"{o:.2f}" for o in energy["observed_order"]))
     return 0
