@@ -76,7 +76,7 @@ def mu_tip_runs():
     a 0.2 s slew would fold these EI = 1 N m² links), 2 elements and 4 modes per link, at several steps, the
     controller in the stage equations (implicit) and sampled with a hold."""
     runs = {}
-    for coupling, steps in (("implicit", (2e-3, 1e-3, 2.5e-4)), ("sampled", (2e-3, 1e-3))):
+    for coupling, steps in (("implicit", (2e-3, 1e-3, 5e-4)), ("sampled", (2e-3, 1e-3))):
         for dt in steps:
             rs = resolved(MU_TIP, {"controller.duration": 2.0, "solver.t_end": 0.2, "solver.dt": dt, "mesh.elements": 2,
                                    "outputs.every": int(round(1e-2 / dt))}, coupling)
@@ -88,9 +88,9 @@ def mu_tip_runs():
 
 def test_controller_in_the_stage_equations_keeps_order_four(mu_tip_runs):
     """Implicit coupling: the closed loop is one smooth ODE, so Gauss-Legendre's order 4 holds: the joint angles
-    and the tip against h = 2.5e-4 s fall by 2^4 from h = 2e-3 to 1e-3 s (the reference's own error is 1/8^4 of
-    the coarsest); observed order within 4 ± 0.5."""
-    ref = mu_tip_runs["implicit", 2.5e-4]
+    and the tip against h = 5e-4 s fall by 2^4 from h = 2e-3 to 1e-3 s (the reference's own error, 1/16 of the
+    finer level's, biases the estimate by about −0.1; measured 3.9-4.0); observed order within 4 ± 0.5."""
+    ref = mu_tip_runs["implicit", 5e-4]
     for name in ("joint_angle_1", "joint_angle_2", "tip_x", "tip_y"):
         e = [np.abs(mu_tip_runs["implicit", h].channels[name] - ref.channels[name]).max() for h in (2e-3, 1e-3)]
         order = np.log2(e[0] / e[1])
@@ -105,7 +105,7 @@ def test_sampled_controller_is_a_first_order_delay(mu_tip_runs):
          for h in (2e-3, 1e-3)]
     order = np.log2(d[0] / d[1])
     assert 0.8 < order < 1.2, f"sampled - implicit: {d[0]:.2e}, {d[1]:.2e} m, order {order:.2f}"
-    own = np.abs(mu_tip_runs["implicit", 1e-3].channels["tip_y"] - mu_tip_runs["implicit", 2.5e-4].channels["tip_y"]).max()
+    own = np.abs(mu_tip_runs["implicit", 1e-3].channels["tip_y"] - mu_tip_runs["implicit", 5e-4].channels["tip_y"]).max()
     assert d[1] > 100 * own
 
 
@@ -179,3 +179,38 @@ def test_controllers_the_nonlinear_run_cannot_call_are_refused(params):
         two_link_run.ControlLaw(arm, _Integrating({}), {}, params)
     with pytest.raises(PluginError, match=r"reads \['root_moment_1'\].*its sensors: \['joint_angle_1'"):
         two_link_run.ControlLaw(arm, _RootMoment({}), {}, params)
+
+
+def test_nonlinear_study_observed_orders(params):
+    """flexsim converge --model nonlinear on a short slew (0.1 s; 2/4/8 elements, 4/6/8 modes on 4 elements, steps
+    1, 0.5, 0.25 ms on 2 elements), each level against the finest. Measured (2026-12-17): mesh 4.2 in the joint
+    angles (cubic Hermite links: 4; the level against a reference only twice as fine reads steeper), mode count
+    8.2-8.6, step 3.8-4.2 in every channel (Gauss-Legendre: 4). Bounds: mesh and step 4 ± 0.6 where the
+    asymptotic range is reached (joint angles; the step in every channel), the mode count faster than 6."""
+    from flexsim.studies import refinement
+
+    study = refinement.nonlinear_self_study(refinement.slew_run(params, t_end=0.1), 1e-3, elements=(2, 4, 8),
+                                            modes=(4, 6, 8), modes_elements=4)
+    for part in ("mesh", "modes", "step"):
+        assert all(study[part]["success"]), study[part]["messages"]
+        assert all(row[-1] is None for row in study[part]["max_difference"].values())
+    for name in ("joint_angle_1", "joint_angle_2"):
+        (mesh,) = study["mesh"]["observed_order"][name]
+        assert 3.4 < mesh < 4.6, f"{name}: mesh order {mesh:.2f}"
+        (modes,) = study["modes"]["observed_order"][name]
+        assert modes > 6, f"{name}: mode-count order {modes:.2f}"
+    for name, (step,) in study["step"]["observed_order"].items():
+        assert 3.4 < step < 4.6, f"{name}: step order {step:.2f}"
+    # the finest levels' differences: the 4-element mesh within 2e-5 rad of 8 elements, 1e-6 rad for 6 modes
+    assert study["mesh"]["max_difference"]["joint_angle_1"][1] < 2e-5
+    assert study["modes"]["max_difference"]["joint_angle_1"][1] < 1e-6
+
+
+def test_converge_nonlinear_refuses_other_arms(capsys):
+    from flexsim.cli.app import main
+
+    assert main(["converge", str(MODELS / "liu2016.toml"), "--model", "nonlinear"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("--model nonlinear: the nonlinear model is the two-link arm's; "
+                        f"{MODELS / 'liu2016.toml'} is a constrained_single_link arm"), err
+    assert len(err.splitlines()) == 1
