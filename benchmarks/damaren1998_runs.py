@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/damaren1998_runs.py reference [--elements 16 32] [--dt 5e-4]
     python benchmarks/damaren1998_runs.py compare
+    python benchmarks/damaren1998_runs.py timing [--repeat 2]
 
 ``reference`` runs ``scenarios/damaren1998_feedforward.toml`` and ``damaren1998_mu_tip_pd.toml``
 (10 s) on flexsim's exudyn backend, refined: ANCF cable links of ``--elements`` per link, step
@@ -12,6 +13,8 @@ Usage::
 h = 1 ms; the axial stiffness EA = 1e8 N and EA/2, extrapolated to the inextensible limit
 2·y(EA) − y(EA/2) (``shared/notes/exudyn.md``, sec. c; ``benchmarks/two_link_nonlinear.py``).
 The runs are stored under ``/tmp/flexsim_damaren_runs`` (never in the repository).
+``timing`` runs each scenario at its own settings on both backends, alternating, ``--repeat`` times, and
+prints wall and CPU times and their ratios with the load average.
 ``compare`` runs the same scenarios on the custom backend (``solver.model = "nonlinear"``:
 :mod:`flexsim.simulate.two_link_run`), prints both backends' final tip errors |ρ − ρ_d| at
 10 s, the RMS and largest difference of the tip paths, and the wall-time ratio of the two
@@ -139,14 +142,33 @@ def compare(args) -> None:
     print(f"load: {os.getloadavg()}")
 
 
+def timing(args) -> None:
+    for case in args.cases:
+        walls: dict[str, list] = {"custom": [], "exudyn": []}
+        cpus: dict[str, list] = {"custom": [], "exudyn": []}
+        for _ in range(args.repeat):
+            for backend in ("exudyn", "custom"):
+                load = os.getloadavg()[0]
+                sc = scenario.load(SCENARIOS[case], {"solver.backend": backend})
+                w, c = time.perf_counter(), time.process_time()
+                result = runner.run(sc)
+                w, c = time.perf_counter() - w, time.process_time() - c
+                walls[backend].append(w), cpus[backend].append(c)
+                print(f"{case:12} {backend:7} wall {w:7.2f} s  CPU {c:7.2f} s  load {load:.1f}  {result.message}",
+                      flush=True)
+        print(f"{case}: custom / exudyn: wall {np.mean(walls['custom']) / np.mean(walls['exudyn']):.2f}, "
+              f"CPU {np.mean(cpus['custom']) / np.mean(cpus['exudyn']):.2f} (means of {args.repeat})", flush=True)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("command", choices=("reference", "compare"))
+    parser.add_argument("command", choices=("reference", "compare", "timing"))
+    parser.add_argument("--repeat", type=int, default=2)
     parser.add_argument("--elements", type=int, nargs="+", default=[16, 32])
     parser.add_argument("--dt", type=float, default=5e-4)
     parser.add_argument("--cases", nargs="+", default=list(SCENARIOS))
     args = parser.parse_args(argv)
-    {"reference": reference, "compare": compare}[args.command](args)
+    {"reference": reference, "compare": compare, "timing": timing}[args.command](args)
     return 0
 
 

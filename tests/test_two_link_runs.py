@@ -214,3 +214,54 @@ def test_converge_nonlinear_refuses_other_arms(capsys):
     assert err.endswith("--model nonlinear: the nonlinear model is the two-link arm's; "
                         f"{MODELS / 'liu2016.toml'} is a constrained_single_link arm"), err
     assert len(err.splitlines()) == 1
+
+
+# --------------------------------------------------------------------------- slow: the 10 s runs and the study
+
+#: final tip errors |ρ − ρ_d| at 10 s of the refined exudyn runs (benchmarks/damaren1998_runs.py, 2026-12-17): 32 ANCF
+#: elements per link, h = 0.5 ms, the controller in exudyn's load user functions (no delay), EA = 1e8 and 5e7 N
+#: extrapolated to inextensible links; and the bound on our difference to them [m]. μ-tip PD: 16 elements lie
+#: 6e-8 m from 32 (4e-7 m along the path), ours 2e-8 m: bound 1e-6 m. Feed-forward: 16 elements lie 2.3e-7 m from
+#: 32, ours 1.8e-6 m, a gap neither refinement closes (docs/two_link_nonlinear.md, "Closed-loop runs"): bound 3e-6 m.
+EXUDYN_FINAL_TIP_ERROR = {"damaren1998_mu_tip_pd": (1.75884e-4, 1e-6), "damaren1998_feedforward": (1.713500e-2, 3e-6)}
+
+
+@pytest.mark.slow  # two 10 s runs of the nonlinear arm, the μ-tip one with the controller in the Newton loop (~1 min)
+@pytest.mark.parametrize("name", ["damaren1998_feedforward", "damaren1998_mu_tip_pd"])
+def test_damaren_scenarios_on_the_custom_backend_match_refined_exudyn(name):
+    """The scenario as shipped, on the custom backend: its final tip error equals the refined exudyn run's within
+    the bound of EXUDYN_FINAL_TIP_ERROR."""
+    result = runner.run(scenario.load(SCENARIOS / f"{name}.toml", CUSTOM))
+    assert result.success, result.message
+    assert result.time[-1] == pytest.approx(10.0)
+    ch = result.channels
+    error = np.hypot(ch["tip_x"][-1] - ch["tip_x_reference"][-1], ch["tip_y"][-1] - ch["tip_y_reference"][-1])
+    reference, bound = EXUDYN_FINAL_TIP_ERROR[name]
+    assert abs(error - reference) < bound, f"{error * 1e3:.5f} mm against {reference * 1e3:.5f} mm"
+
+
+@pytest.mark.slow  # the default study: 11 runs of 1 s of the slew on up to 32 elements, and the energy (~1-2 min)
+def test_converge_model_nonlinear_golden(capsys):
+    """``flexsim converge models/damaren1998.toml --model nonlinear``. Observed orders: mesh 4.15 in the joint
+    angles and the tip (cubic Hermite links: 4), mode count 6.1-7.9, step 4.1 in θ1 (the tip and the root
+    moments at 1e-9 m and 1e-5 N m sit near the floor Newton's tolerance leaves over 1000 steps, or outside the
+    asymptotic range of the 280 Hz modes), energy drift of the free arm at order 4.05 from 1 to 0.5 ms, then at
+    the floor of Newton's tolerance (9e-10). Stored differences (2026-12-17, no exact solution exists) within
+    10 %: they are 1e3-1e5 times Newton's tolerance, so only a change of the discretization moves them."""
+    import json
+
+    from flexsim.cli.app import main
+
+    assert main(["converge", str(MODELS / "damaren1998.toml"), "--model", "nonlinear", "--json", "--quiet"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    study, energy = out["nonlinear_study"], out["energy_study"]
+    for name in ("joint_angle_1", "joint_angle_2", "tip_x", "tip_y"):
+        assert all(3.8 < o < 4.5 for o in study["mesh"]["observed_order"][name]), name
+        assert all(5.5 < o < 8.5 for o in study["modes"]["observed_order"][name]), name
+    assert 3.6 < study["step"]["observed_order"]["joint_angle_1"][0] < 4.5
+    golden = {("mesh", "joint_angle_1"): (2.267e-05, 1.273e-06), ("mesh", "tip_x"): (9.928e-07, 5.579e-08),
+              ("modes", "joint_angle_1"): (4.809e-05, 8.290e-06, 2.005e-06, 4.789e-07),
+              ("mesh", "root_moment_1"): (3.245e-04, 3.793e-05)}
+    for (part, name), values in golden.items():
+        np.testing.assert_allclose(study[part]["max_difference"][name][:-1], values, rtol=0.1, err_msg=f"{part} {name}")
+    assert energy["relative_drift"][0] < 1e-7 and 3.7 < energy["observed_order"][0] < 4.4
