@@ -146,38 +146,55 @@ def options_for(solver: Mapping, elements: int, perturbation: Mapping, where: st
     return NonlinearOptions(elements=int(elements), modes=int(modes), configuration=tuple(config))
 
 
-def tip_kinematics(arm: TwoLinkArm, q, v) -> tuple[np.ndarray, np.ndarray]:
-    """End-effector position ρ [m] and its rate ρ' [m/s] in the base frame, shapes (b, 2).
+class TipKinematics:
+    """End-effector position ρ [m] and its rate ρ' [m/s] in the base frame of an arm, shapes (b, 2).
 
     ρ = R(θ1) r_1(ℓ1) + R(α2) r_2(ℓ2), α2 = θ1 + φ1(ℓ1) + θ2, with r_n(ℓ) = ∫(cos φ, sin φ) on
     the arm's quadrature (:mod:`flexsim.model.flexible.arm`); its exact time derivative
 
         ρ' = θ1' S R(θ1) r_1 + R(θ1) r_1' + α2' S R(α2) r_2 + R(α2) r_2',   r_n' = ∫(−sin φ, cos φ) φ',
 
-    S = [[0, −1], [1, 0]] (``geometry = "exact"`` only).
+    S = [[0, −1], [1, 0]] (``geometry = "exact"`` only). The matrices are taken from the arm once: the
+    controller reads these at every Newton iteration.
     """
-    if arm.terms.geometry != "exact":
-        raise ValueError(f"tip_kinematics needs the exact geometry; the arm keeps {arm.terms.geometry!r}")
-    q, v = np.atleast_2d(q), np.atleast_2d(v)
-    WT = arm.integration[[arm.tip1, arm.tip2]].T  # (points, 2): ∫ up to each link's tip (zero off the link)
-    phi, dphi = q[:, 2:] @ arm.fine_dpsi.T, v[:, 2:] @ arm.fine_dpsi.T
-    c, s = np.cos(phi), np.sin(phi)
-    rx, ry, drx, dry = c @ WT, s @ WT, (-s * dphi) @ WT, (c * dphi) @ WT  # (b, link) each
-    slope, slope_rate = q[:, 2:] @ arm.Phi[:, 0], v[:, 2:] @ arm.Phi[:, 0]
-    alpha = np.column_stack([q[:, 0], q[:, 0] + slope + q[:, 1]])  # frame angles α1 = θ1, α2 (b, link)
-    omega = np.column_stack([v[:, 0], v[:, 0] + slope_rate + v[:, 1]])
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    x, y = ca * rx - sa * ry, sa * rx + ca * ry  # R(α) r
-    x_rate = ca * drx - sa * dry - omega * y  # R(α) r' + α' S R(α) r
-    y_rate = sa * drx + ca * dry + omega * x
-    return (np.column_stack([x.sum(axis=1), y.sum(axis=1)]),
-            np.column_stack([x_rate.sum(axis=1), y_rate.sum(axis=1)]))
+
+    def __init__(self, arm: TwoLinkArm) -> None:
+        if arm.terms.geometry != "exact":
+            raise ValueError(f"tip kinematics need the exact geometry; the arm keeps {arm.terms.geometry!r}")
+        #: ∫ up to each link's tip (zero off the link), shape (points, 2)
+        self.WT = np.ascontiguousarray(arm.integration[[arm.tip1, arm.tip2]].T)
+        self.DT = np.ascontiguousarray(arm.fine_dpsi.T)  # e -> φ at the points
+        self.slope = np.ascontiguousarray(arm.Phi[:, 0])  # e -> φ1(ℓ1)
+
+    def __call__(self, q, v) -> tuple[np.ndarray, np.ndarray]:
+        q, v = np.atleast_2d(q), np.atleast_2d(v)
+        e, de = q[:, 2:], v[:, 2:]
+        phi, dphi = e @ self.DT, de @ self.DT
+        c, s = np.cos(phi), np.sin(phi)
+        rx, ry, drx, dry = c @ self.WT, s @ self.WT, (-s * dphi) @ self.WT, (c * dphi) @ self.WT  # (b, link)
+        alpha = np.empty_like(rx)  # frame angles α1 = θ1, α2 and their rates
+        omega = np.empty_like(rx)
+        alpha[:, 0], omega[:, 0] = q[:, 0], v[:, 0]
+        alpha[:, 1] = q[:, 0] + e @ self.slope + q[:, 1]
+        omega[:, 1] = v[:, 0] + de @ self.slope + v[:, 1]
+        ca, sa = np.cos(alpha), np.sin(alpha)
+        x, y = ca * rx - sa * ry, sa * rx + ca * ry  # R(α) r
+        tip, rate = np.empty((q.shape[0], 2)), np.empty((q.shape[0], 2))
+        tip[:, 0], tip[:, 1] = x.sum(axis=1), y.sum(axis=1)
+        rate[:, 0] = (ca * drx - sa * dry - omega * y).sum(axis=1)  # R(α) r' + α' S R(α) r
+        rate[:, 1] = (sa * drx + ca * dry + omega * x).sum(axis=1)
+        return tip, rate
 
 
-def sensors(arm: TwoLinkArm, q, v) -> dict[str, np.ndarray]:
-    """The :data:`SENSORS` at states q, v (shape (b, n)), each shape (b,)."""
+def tip_kinematics(arm: TwoLinkArm, q, v) -> tuple[np.ndarray, np.ndarray]:
+    """ρ and ρ' of ``arm`` at states q, v (:class:`TipKinematics`), shapes (b, 2)."""
+    return TipKinematics(arm)(q, v)
+
+
+def sensors(arm: TwoLinkArm | TipKinematics, q, v) -> dict[str, np.ndarray]:
+    """The :data:`SENSORS` at states q, v (shape (b, n)), each shape (b,), of an arm or its :class:`TipKinematics`."""
     q, v = np.atleast_2d(q), np.atleast_2d(v)
-    tip, rate = tip_kinematics(arm, q, v)
+    tip, rate = (arm if isinstance(arm, TipKinematics) else TipKinematics(arm))(q, v)
     return {"joint_angle_1": q[:, 0], "joint_angle_2": q[:, 1], "joint_rate_1": v[:, 0], "joint_rate_2": v[:, 1],
             "tip_x": tip[:, 0], "tip_y": tip[:, 1], "tip_x_rate": rate[:, 0], "tip_y_rate": rate[:, 1]}
 
@@ -191,6 +208,7 @@ class ControlLaw:
 
     def __init__(self, arm: TwoLinkArm, controller, signals: Mapping[str, Callable], plant_params: Mapping):
         self.arm, self.controller = arm, controller
+        self.tip = TipKinematics(arm)
         self.signals = dict(signals)
         self.actuated = tuple(controller.actuators) if controller is not None else ()
         self.sensors = tuple(controller.sensors) if controller is not None else ()
@@ -250,7 +268,7 @@ class ControlLaw:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         if self.open_loop:
             return np.array([self.evaluate(float(ti), {})[0] for ti in t])
-        y = sensors(self.arm, q, v)
+        y = sensors(self.tip, q, v)
         return np.array([self.evaluate(float(ti), {k: y[k][i] for k in self.sensors})[0] for i, ti in enumerate(t)])
 
 
@@ -332,7 +350,7 @@ def simulate(params: Mapping[str, float], controller, signals: Mapping[str, Call
         return np.repeat(held["tau"][None], np.atleast_1d(t).size, axis=0)
 
     def hold(t: float, q, v) -> None:
-        y = sensors(arm, q, v)
+        y = sensors(law.tip, q, v)
         held["tau"], held["extra"] = law.evaluate(t, {k: y[k][0] for k in law.sensors})
 
     if law.open_loop:
@@ -359,7 +377,7 @@ def simulate(params: Mapping[str, float], controller, signals: Mapping[str, Call
         elif sampled:
             tau, extra = held["tau"], held["extra"]
         else:
-            y = sensors(arm, q, v)
+            y = sensors(law.tip, q, v)
             tau, extra = law.evaluate(t, {k: y[k][0] for k in law.sensors})
         times.append(t), qs.append(q), vs.append(v), accs.append(a), taus.append(tau), extras.append(extra)
 
@@ -380,7 +398,7 @@ def simulate(params: Mapping[str, float], controller, signals: Mapping[str, Call
         if progress is not None and solver.k % report_every == 0:
             progress(solver.t / t_end, solver.t)
     Q, V, Acc, Tau = np.array(qs), np.array(vs), np.array(accs), np.array(taus)
-    y = sensors(arm, Q, V)
+    y = sensors(law.tip, Q, V)
     moments = arm.outputs(Q, V, Acc, Tau)
     data = {**y, "root_moment_1": moments["root_moment_1"], "root_moment_2": moments["root_moment_2"]}
     data.update({name: Tau[:, i] for i, name in enumerate(INPUTS)})
@@ -423,4 +441,4 @@ def simulate(params: Mapping[str, float], controller, signals: Mapping[str, Call
 
 
 __all__ = ["CHANNELS", "COUPLINGS", "ClosedLoopArm", "ControlLaw", "MODELS", "NonlinearOptions", "SENSORS",
-           "options_for", "sensors", "simulate", "tip_kinematics"]
+           "TipKinematics", "nonlinear_model", "options_for", "sensors", "simulate", "tip_kinematics"]
