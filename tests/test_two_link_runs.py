@@ -158,6 +158,13 @@ def test_bad_model_option_is_one_line():
         runner.resolve(scenario.load(SCENARIOS / "liu2016_open_loop.toml", {"solver.model": "nonlinear"}))
     with pytest.raises(ScenarioError, match=r"solver\.modes: must be a whole number from 2 to 2 × elements = 8"):
         runner.resolve(scenario.load(MU_TIP, {**CUSTOM, "solver.modes": 9}))
+    with pytest.raises(ScenarioError, match=r"initial\.perturbation\.tip_x: the nonlinear two-link arm starts from joint"):
+        runner.resolve(scenario.load(MU_TIP, {**CUSTOM, "initial.perturbation": {"tip_x": 0.1}}))
+
+
+def test_perturbation_sets_the_start_configuration():
+    rs = resolved(FEEDFORWARD, {"initial.perturbation": {"joint_angle_2": 0.5}})
+    assert rs.backend_options.configuration == (0.0, 0.5)
 
 
 class _Integrating(Controller):

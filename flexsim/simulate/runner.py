@@ -126,8 +126,7 @@ def resolve(sc: scenario_mod.Scenario) -> ResolvedScenario:
     if nonlinear:  # the nonlinear two-link arm: the controller called as on a backend (two_link_run)
         table = {k: v for k, v in sc.initial.items() if k not in ("perturbation", "perturbation_shape")}
         initial = initial_state(plant, table, where, coordinates=False)
-        backend_options = two_link_run.options_for(solver, int(sc.model.elements), sc.initial.get("perturbation", {}),
-                                                   where)
+        backend_options = two_link_run.options_for(solver, int(sc.model.elements), sc.initial, where)
     elif backend == "custom":
         try:
             if controller is not None:

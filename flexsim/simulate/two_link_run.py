@@ -117,17 +117,23 @@ def nonlinear_model(solver: Mapping, arm: str, where: str = "") -> bool:
     return model == "nonlinear" and solver.get("backend") == "custom"
 
 
-def options_for(solver: Mapping, elements: int, perturbation: Mapping, where: str = "") -> NonlinearOptions:
+def options_for(solver: Mapping, elements: int, initial: Mapping, where: str = "") -> NonlinearOptions:
     """The options of a scenario: ``solver.modes``, the mesh, and the start configuration.
 
-    ``initial.perturbation = {joint_angle_1 = a, joint_angle_2 = b}`` [rad] starts the arm undeformed
-    and at rest at θ = (a, b), as on the exudyn backend.
+    The arm starts at rest, undeformed (``initial.state = "rest"``);
+    ``initial.perturbation = {joint_angle_1 = a, joint_angle_2 = b}`` [rad] starts it at θ = (a, b), as
+    on the exudyn backend.
 
     Raises
     ------
     ScenarioError
-        ``solver.modes`` out of range, or a perturbation of anything but the joint angles.
+        ``solver.modes`` out of range, another initial state, or a perturbation of anything but the joint angles.
     """
+    state = initial.get("state", "rest")
+    if state != "rest":
+        raise ScenarioError(located(where, "initial.state", f"the nonlinear two-link arm starts at rest; got {state!r} "
+                                    "(use initial.perturbation for the joint angles it starts from)"))
+    perturbation = initial.get("perturbation", {})
     modes = solver.get("modes")
     if modes is None:
         modes = min(DEFAULT_MODES, 2 * elements)
