@@ -272,3 +272,22 @@ def test_converge_model_nonlinear_golden(capsys):
     for (part, name), values in golden.items():
         np.testing.assert_allclose(study[part]["max_difference"][name][:-1], values, rtol=0.1, err_msg=f"{part} {name}")
     assert energy["relative_drift"][0] < 1e-7 and 3.7 < energy["observed_order"][0] < 4.4
+
+
+@pytest.mark.slow  # 9 short closed-loop runs with the controller in the Newton loop, and the energy runs (~30 s)
+def test_converge_scenario_nonlinear_closed_loop(capsys):
+    """``flexsim converge scenarios/damaren1998_mu_tip_pd.toml --model nonlinear`` on 0.1 s: the closed loop keeps
+    the method's order in the step (measured 4.03-4.05 in every channel) and the mesh order in the joint angles
+    (3.5-3.9 against a reference twice as fine)."""
+    import json
+
+    from flexsim.cli.app import main
+
+    assert main(["converge", str(MU_TIP), "--model", "nonlinear", "--t-end", "0.1", "--elements", "2,4,8",
+                 "--modes", "4,6,8", "--json", "--quiet"]) == 0
+    study = json.loads(capsys.readouterr().out)["nonlinear_study"]
+    assert "mu_tip_pd" in study["input"] and "implicit" in study["input"]
+    for name, (order,) in study["step"]["observed_order"].items():
+        assert 3.7 < order < 4.3, f"{name}: step order {order:.2f}"
+    for name in ("joint_angle_1", "joint_angle_2"):
+        assert 3.2 < study["mesh"]["observed_order"][name][0] < 4.6

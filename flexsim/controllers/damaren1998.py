@@ -1,7 +1,9 @@
 """End-effector control of the two-link flexible arm (Damaren 1998, secs. 4-5).
 
-Two controllers, both nonlinear (they need the exudyn backend, which calls
-them once per step from its pre-step hook):
+Two controllers, both nonlinear: they run on the exudyn backend (called once
+per step from its pre-step hook, or from its load user functions) and on the
+custom backend's nonlinear two-link arm (``solver.model = "nonlinear"``,
+:mod:`flexsim.simulate.two_link_run`: inside the implicit stage equations):
 
 ``rigid_inverse_dynamics``
     the feed-forward τ_inv(t) = M_θθ(θ_n) θ_n'' + h(θ_n, θ_n') of the rigid
@@ -84,8 +86,8 @@ class RigidInverseDynamics(Controller):
     """Rigid inverse-dynamics feed-forward τ_inv(t) along θ_n(t) (Damaren 1998, sec. 5, Fig. 7).
 
     ``params`` of :meth:`output` hold the controller parameters and the
-    plant's physical parameters by dotted name (the exudyn backend passes
-    both), from which the rigid arm's mass properties are taken.
+    plant's physical parameters by dotted name (both backends pass both),
+    from which the rigid arm's mass properties are taken.
     """
 
     name = "rigid_inverse_dynamics"
