@@ -152,7 +152,7 @@ def test_archive_round_trip_and_damaren_layout(tmp_path, mu_tip_runs):
 
 
 def test_bad_model_option_is_one_line():
-    with pytest.raises(ScenarioError, match=r"solver\.model: unknown model 'nonlinera'; allowed: linearized, nonlinear"):
+    with pytest.raises(ScenarioError, match=r"solver\.model: unknown model 'nonlinera' \(did you mean 'nonlinear'\?\); allowed: linearized, nonlinear"):
         runner.resolve(scenario.load(MU_TIP, {**CUSTOM, "solver.model": "nonlinera"}))
     with pytest.raises(ScenarioError, match=r"solver\.model: \"nonlinear\" is the two-link arm at large motion"):
         runner.resolve(scenario.load(SCENARIOS / "liu2016_open_loop.toml", {"solver.model": "nonlinear"}))

@@ -51,7 +51,7 @@ from typing import Callable, Mapping
 import numpy as np
 
 from flexsim import __version__
-from flexsim.errors import IntegrationError, PluginError, ScenarioError, located
+from flexsim.errors import IntegrationError, PluginError, ScenarioError, did_you_mean, located
 from flexsim.model.flexible.arm import TwoLinkArm, two_link_arm
 from flexsim.result import CHANNEL_UNITS, Result
 from flexsim.simulate.integrators.nonlinear import GaussLegendre
@@ -110,7 +110,8 @@ def nonlinear_model(solver: Mapping, arm: str, where: str = "") -> bool:
     """
     model = solver.get("model", "linearized")
     if model not in MODELS:
-        raise ScenarioError(located(where, "solver.model", f"unknown model {model!r}; allowed: {', '.join(MODELS)}"))
+        raise ScenarioError(located(where, "solver.model", f"unknown model {model!r}{did_you_mean(str(model), MODELS)}; "
+                                    f"allowed: {', '.join(MODELS)}"))
     if model == "nonlinear" and arm != "two_link":
         raise ScenarioError(located(where, "solver.model", f"\"nonlinear\" is the two-link arm at large motion; "
                                     f"the {arm} arm has no nonlinear custom model (use solver.backend = \"exudyn\")"))
