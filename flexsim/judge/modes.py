@@ -80,11 +80,31 @@ def _mode_response(omega: float, zeta: float, h: float, u: np.ndarray, hold: str
     return out
 
 
-def _modal_basis(time: np.ndarray, U: np.ndarray, omega: np.ndarray, zeta: np.ndarray, hold: str) -> np.ndarray:
-    """Responses (x_k, x_k'/ω_k) of x'' + 2ζω x' + ω² x = ω² u for each mode and input, plus u and 1."""
+def _modal_basis(time: np.ndarray, U: np.ndarray, omega: np.ndarray, zeta: np.ndarray, hold: str,
+                 responses: dict | None = None) -> np.ndarray:
+    """Responses (x_k, x_k'/ω_k) of x'' + 2ζω x' + ω² x = ω² u for each mode and input, plus u and 1.
+
+    ``responses``, when given, keeps each mode's response by (input, ω, ζ): a trial that moves one mode
+    (a grid point, a finite-difference column) recomputes that mode only; the basis is the same numbers.
+    """
     h = float(time[1] - time[0])
-    columns = [_mode_response(w, z, h, U[:, j], hold) for j in range(U.shape[1]) for w, z in zip(omega, zeta)]
+    columns = []
+    for j in range(U.shape[1]):
+        for w, z in zip(omega, zeta):
+            key = (j, float(w), float(z))
+            col = None if responses is None else responses.get(key)
+            if col is None:
+                col = _mode_response(w, z, h, U[:, j], hold)
+                if responses is not None:
+                    if len(responses) >= _RESPONSES_KEPT:
+                        responses.clear()
+                    responses[key] = col
+            columns.append(col)
     return np.column_stack(columns + [U, np.ones(time.size)])
+
+
+#: mode responses kept by one identification (each n x 2; cleared when full)
+_RESPONSES_KEPT = 256
 
 
 def _projection_residual(basis: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -136,9 +156,11 @@ def identify_modes(time: np.ndarray, U: np.ndarray, Y: np.ndarray, sigma: np.nda
     w0 = np.array([2 * math.pi * g["frequency_hz"] for g in guesses])
     z0 = np.array([min(max(g["damping_ratio"], 0.02), 0.9) for g in guesses])
 
+    responses: dict = {}
+
     def resid(theta):
         w, z = np.exp(theta[:K]), np.exp(theta[K:])
-        return _projection_residual(_modal_basis(time, U, w, z, hold), Y).ravel()
+        return _projection_residual(_modal_basis(time, U, w, z, hold, responses), Y).ravel()
 
     # each mode's frequency stays between the geometric midpoints to its neighbours, so modes keep their order
     edges = np.sqrt(w0[:-1] * w0[1:])
