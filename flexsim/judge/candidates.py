@@ -65,6 +65,9 @@ class CandidateFit:
         Replays and wall time of the fit (before the refit).
     nuisance
         Options refined for the winner: name -> (value, standard uncertainty) (``flexsim.judge.diagnose``, step 6).
+    stopped
+        True when the fit stopped after its scan (it could not win, ``flexsim.judge.fit.can_win``): the
+        parameters are the best scan point, with no uncertainty.
     """
 
     candidate: Candidate
@@ -81,6 +84,7 @@ class CandidateFit:
     evaluations: int = 0
     seconds: float = 0.0
     nuisance: dict = field(default_factory=dict)
+    stopped: bool = False
 
     @property
     def error_after(self) -> float:

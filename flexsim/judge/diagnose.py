@@ -71,7 +71,8 @@ from flexsim.judge.candidates import Candidate, CandidateFit, candidates
 from flexsim.judge.combine import Selection, select
 from flexsim.judge.configuration import with_measured_configuration
 from flexsim.judge.compare import Comparison, check_compatible, compare, compared_outputs, finite_json
-from flexsim.judge.fit import FitFailure, Job, Problem, channel_ratio, fit_one, fit_parameters, fit_stops
+from flexsim.judge.fit import (FitFailure, Job, Problem, can_win, channel_ratio, fit_one, fit_parameters, fit_stops,
+                               screen_one, stop_one)
 from flexsim.judge.refine import converged_replay
 from flexsim.judge.residuals import NOISE_MATCH, channel_scales, rms
 from flexsim.judge.verdict import EXPLAINED, LEFT, criteria_text, describe, evidence, leftover
@@ -188,7 +189,8 @@ class Diagnosis:
                  "refit_on_whole_record": f.refit, "at_bound": f.at_bound,
                  "refined_options": {n: {"value": v, "uncertainty": u} for n, (v, u) in f.nuisance.items()},
                  "full_record": {c: {"error": v[0], "error_noise": v[1]} for c, v in f.full.items()},
-                 "failure": f.failure or None, "evaluations": f.evaluations, "seconds": f.seconds}
+                 "failure": f.failure or None, "stopped_after_scan": f.stopped, "evaluations": f.evaluations,
+                 "seconds": f.seconds}
                 for f in self.ranking
             ],
             "skipped": self.skipped,
@@ -414,14 +416,19 @@ def _worker_init(user_files: list[str]) -> None:
         load_user_effects(path)
 
 
-def _worker_fit(token: str, job: Job, name: str, options: dict) -> dict:
+def _worker_fit(token: str, job: Job, name: str, options: dict, stage: str = "fit", screened: dict | None = None
+                ) -> dict:
     if _WORKER.get("token") != token:
         problem = job.problem()
         _WORKER.update(token=token, problem=problem, model0=problem.base_build([]))
     cls = get_effect(name)
     effect = cls()
     cand = Candidate(effect, dict(options), effect.key(options), effect.label(options))
-    return fit_one(job, _WORKER["problem"], _WORKER["model0"], cand)
+    return _STAGES[stage](job, _WORKER["problem"], _WORKER["model0"], cand, *(() if screened is None else (screened,)))
+
+
+#: the stages of a candidate's fit: the scan, then the fit from it or the judgement at the scan point
+_STAGES = {"screen": screen_one, "fit": fit_one, "stop": stop_one}
 
 
 def _start_pool(workers: int) -> Pool | None:
@@ -440,7 +447,7 @@ def _start_pool(workers: int) -> Pool | None:
 def _apply_result(cand: Candidate, result: dict) -> CandidateFit:
     fit = CandidateFit(cand)
     for key in ("parameters", "uncertainty", "at_bound", "removed", "heldout", "score", "full", "evaluations",
-                "seconds", "failure"):
+                "seconds", "failure", "stopped"):
         if key in result:
             setattr(fit, key, result[key])
     return fit
@@ -457,33 +464,66 @@ def _nonlinear_first(cands: list[Candidate], model0: Model, problem: Problem) ->
     return sorted(cands, key=lambda c: not slow(c))
 
 
-def _fit_all(job: Job, problem: Problem, cands: list[Candidate], model0: Model, pool, say: Progress
-             ) -> list[CandidateFit]:
-    """Fit every candidate, in the worker processes of ``pool`` (one BLAS thread each) or in this one."""
+def _fit_all(job: Job, problem: Problem, cands: list[Candidate], model0: Model, pool, say: Progress,
+             screen: bool = True) -> list[CandidateFit]:
+    """Fit every candidate, in the worker processes of ``pool`` (one BLAS thread each) or in this one.
+
+    With ``screen``, in two rounds: every candidate's scan on the first window (``flexsim.judge.fit.screen_one``),
+    then the fit from it for those that can win (``can_win``) and, for the others, the judgement at the best
+    scan point (``stop_one``). The candidates fitted fully get the same values as without the screen.
+    """
     nominal = float(np.sqrt(np.mean(job.heldout0**2)))
     order = _nonlinear_first(cands, model0, problem)
     results: dict[str, dict] = {}
+    token = uuid.uuid4().hex
+    use_pool = [pool is not None and len(cands) > 1]
+
+    def run(tasks: list[tuple[Candidate, str, dict | None]]) -> dict[str, dict]:
+        done: dict[str, dict] = {}
+        if use_pool[0]:
+            try:
+                for batch in pool.batches(_worker_fit, [(token, job, c.name, c.options, stage, sc)
+                                                        for c, stage, sc in tasks]):
+                    for i, result in batch:
+                        done[tasks[i][0].key] = result
+                        if tasks[i][1] != "screen":
+                            report(tasks[i][0], result)
+            except Exception as exc:  # a worker died or the job could not be sent: fit the rest here
+                say(f"worker processes failed ({type(exc).__name__}: {exc}); fitting the rest in this process")
+                use_pool[0] = False
+        for cand, stage, sc in tasks:
+            if cand.key not in done:
+                done[cand.key] = _STAGES[stage](job, problem, model0, cand, *(() if sc is None else (sc,)))
+                if stage != "screen":
+                    report(cand, done[cand.key])
+        return done
 
     def report(cand: Candidate, result: dict) -> None:
+        results[cand.key] = result
         i = len(results)
         if "failure" in result:
             say(f"[{i}/{len(cands)}] {cand.label}: could not be fitted ({result['failure']})")
         else:
             shown = ", ".join(f"{n} = {v:.4g}" for n, v in result["parameters"].items())
+            how = "stopped after the scan (it cannot win), " if result.get("stopped") else ""
             say(f"[{i}/{len(cands)}] {cand.label}: {shown}; held-out error {result['score']:.3g} x noise "
-                f"(nominal {nominal:.3g}), {result['evaluations']} replays, {result['seconds']:.1f} s")
+                f"(nominal {nominal:.3g}), {how}{result['evaluations']} replays, {result['seconds']:.1f} s")
 
-    if pool is not None and len(cands) > 1:
-        token = uuid.uuid4().hex
-        try:
-            for batch in pool.batches(_worker_fit, [(token, job, c.name, c.options) for c in order]):
-                for i, result in batch:
-                    results[order[i].key] = result
-                    report(order[i], result)
-        except Exception as exc:  # a worker died or the job could not be sent: fit the rest here
-            say(f"worker processes failed ({type(exc).__name__}: {exc}); fitting the rest in this process")
-    for cand in order:
-        if cand.key not in results:
-            results[cand.key] = fit_one(job, problem, model0, cand)
-            report(cand, results[cand.key])
+    if not screen:
+        run([(c, "fit", None) for c in order])
+    else:
+        say(f"scanning {len(cands)} candidates on the first {job.stops[0]} samples")
+        screened = run([(c, "screen", None) for c in order])
+        costs = [sc["cost"] for sc in screened.values() if "failure" not in sc]
+        best = min(costs) if costs else math.inf
+        tasks = []
+        for c in order:
+            sc = screened[c.key]
+            if "failure" in sc:
+                report(c, sc)
+            else:
+                tasks.append((c, "fit" if can_win(sc, best) else "stop", sc))
+        stopped = sum(stage == "stop" for _, stage, _ in tasks)
+        say(f"fitting {len(tasks) - stopped} candidates that can win; {stopped} stopped after the scan")
+        run(tasks)
     return [_apply_result(c, results[c.key]) for c in cands]

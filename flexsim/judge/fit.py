@@ -36,6 +36,11 @@ from flexsim.simulate.replay import input_matrix, simulate_outputs
 PARAMETER_PENALTY = 1.05
 #: least-squares evaluations per start (each is one replay of the fit segment)
 MAX_NFEV = 14
+#: a candidate whose first-window cost after a predicted Gauss-Newton step exceeds this multiple of the best
+#: scan cost is stopped after its scan: diagnose refits the candidates within 3x the best held-out score
+#: (9x in cost, which grows as the score squared), and a factor 2 covers the difference between the first
+#: window and the held-out segment and the linear prediction of the step
+CANNOT_WIN = 18.0
 
 
 class FitFailure(Exception):
@@ -113,75 +118,137 @@ def correlation_time(residual: np.ndarray, max_lag: int = 200) -> float:
     return max(1.0, float(np.mean(taus)))
 
 
+class _Objective:
+    """The weighted residual of a candidate over its log-parameters, with bounds and a cache of replays."""
+
+    def __init__(self, problem: Problem, candidate: Candidate, model0: Model, nuisance: Sequence = (),
+                 start: dict | None = None):
+        effect = candidate.effect
+        self.problem, self.candidate = problem, candidate
+        self.names = names = [p.name for p in effect.parameters] + [o.name for o in nuisance]
+        self.bounds = bounds = {**effect.bounds(model0), **{o.name: tuple(o.fit_bounds) for o in nuisance}}
+        self.lo = np.log([bounds[n][0] for n in names])
+        self.hi = np.log([bounds[n][1] for n in names])
+        defaults = {**effect.defaults(model0),
+                    **{o.name: float(candidate.options.get(o.name, o.default)) for o in nuisance}}
+        start = {**defaults, **(start or {})}
+        self.theta0 = np.log([min(max(start[n], bounds[n][0]), bounds[n][1]) for n in names])
+        self.cache: dict[tuple, np.ndarray] = {}
+
+    def values_of(self, theta: np.ndarray) -> dict[str, float]:
+        # exp(log(x)) may leave the bounds by a rounding error
+        return {n: float(min(max(math.exp(t), self.bounds[n][0]), self.bounds[n][1])) for n, t in zip(self.names, theta)}
+
+    def fun(self, theta: np.ndarray, stop) -> np.ndarray:
+        key = (stop,) + tuple(np.round(theta, 12))
+        if key not in self.cache:
+            try:
+                r = self.problem.residual(self.candidate, self.values_of(theta), stop).ravel()
+            except (FlexsimError, np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
+                raise FitFailure(str(exc)) from None
+            self.cache[key] = r if np.all(np.isfinite(r)) else np.full(r.shape, 1e6)
+        return self.cache[key]
+
+    def jac(self, theta: np.ndarray, stop) -> np.ndarray:
+        f0 = self.fun(theta, stop)
+        J = np.empty((f0.size, theta.size))
+        for i in range(theta.size):
+            step = 1e-3 if theta[i] + 1e-3 <= self.hi[i] else -1e-3
+            t = theta.copy()
+            t[i] += step
+            J[:, i] = (self.fun(t, stop) - f0) / step
+        return J
+
+    def scan(self, stop) -> list[np.ndarray]:
+        """Coordinate scans on a log grid (:func:`log_grid`) on the window ``stop``: the start points of the fit.
+
+        They find each parameter's global basin; the best point of the last scan and the best one not next
+        to it start the local fits.
+        """
+        theta = self.theta0.copy()
+        starts = [theta]
+        for i, name in enumerate(self.names):
+            grid = np.log(log_grid(*self.bounds[name]))
+            costs = np.full(grid.size, np.inf)
+
+            def cost(j: int) -> float:
+                if 0 <= j < grid.size and not np.isfinite(costs[j]):
+                    trial = theta.copy()
+                    trial[i] = grid[j]
+                    costs[j] = float(np.sum(self.fun(trial, stop) ** 2))
+                return costs[j] if 0 <= j < grid.size else np.inf
+
+            # every other grid point, then the neighbours of the best one and the points two away from the
+            # best: the same two starts as the whole grid when the cost falls monotonically towards one
+            # minimum along the grid (half the grid points fewer replays)
+            for j in range(0, grid.size, 2):
+                cost(j)
+            cost(grid.size - 1)
+            b = int(np.argmin(costs))
+            while True:
+                cost(b - 1), cost(b + 1)
+                nb = int(np.argmin(costs))
+                if nb == b:
+                    break
+                b = nb
+            cost(b - 2), cost(b + 2)
+            order = np.argsort(costs, kind="stable")
+            theta = theta.copy()
+            theta[i] = grid[order[0]]
+            starts = [theta.copy()]
+            for j in order[1:]:
+                if np.isfinite(costs[j]) and abs(int(j) - int(order[0])) >= 2:
+                    second = theta.copy()
+                    second[i] = grid[j]
+                    starts.append(second)
+                    break
+        return starts
+
+
+def screen_parameters(problem: Problem, candidate: Candidate, model0: Model, stops: Sequence[int | None]) -> dict:
+    """The scan of :func:`fit_parameters` on the first window, and what a full fit could still gain there.
+
+    Returns ``starts`` (the fit's start points, log-parameters), ``values`` (the best scan point),
+    ``cost`` (its sum of squared weighted residuals on the first window) and ``predicted``: the cost after
+    one Gauss-Newton step from that point, ||r||² − ||P_J r||² (P_J the projection on the columns of the
+    Jacobian, the same finite differences as the fit), the local linear model's estimate of the lowest
+    cost the fit can reach there. The scan has already placed the point in the global basin (8 points
+    per decade), so a fit starting from it gains about that much and no more.
+    """
+    obj = _Objective(problem, candidate, model0)
+    starts = obj.scan(stops[0])
+    r = obj.fun(starts[0], stops[0])
+    cost = float(np.sum(r**2))
+    J = obj.jac(starts[0], stops[0])
+    coef, *_ = np.linalg.lstsq(J, r, rcond=None)
+    predicted = float(max(0.0, cost - float(np.sum((J @ coef) ** 2))))
+    return {"starts": [np.array(t) for t in starts], "values": obj.values_of(starts[0]), "cost": cost,
+            "predicted": predicted}
+
+
 def fit_parameters(problem: Problem, candidate: Candidate, model0: Model, stops: Sequence[int | None],
          start: dict | None = None, scan: bool = True, nuisance: Sequence = (), info: dict | None = None,
-         max_nfev: int = MAX_NFEV) -> tuple[dict, dict, list, np.ndarray]:
+         max_nfev: int = MAX_NFEV, starts: Sequence[np.ndarray] | None = None) -> tuple[dict, dict, list, np.ndarray]:
     """Fit a candidate's parameters by least squares on the windows ``stops`` in turn (module docstring).
 
     The scan runs on the first window; each window's fit starts from the
     previous one's. ``nuisance`` options (:class:`EffectOption` with
-    ``fit_bounds``) are fitted with the parameters. Returns (values,
+    ``fit_bounds``) are fitted with the parameters. ``starts`` (the
+    ``starts`` of :func:`screen_parameters`, log-parameters) replaces the
+    scan: the same fit as ``scan=True``, the scan done before. Returns (values,
     uncertainty, at_bound, residual of the last window); ``info``, when
     given, receives ``names``, ``correlation`` (the correlation matrix of the
     log-parameters, shape (n, n)) and ``jacobian`` (of the last window,
     columns d(residual)/d log(parameter)).
     """
-    effect = candidate.effect
-    names = [p.name for p in effect.parameters] + [o.name for o in nuisance]
-    bounds = {**effect.bounds(model0), **{o.name: tuple(o.fit_bounds) for o in nuisance}}
-    lo = np.log([bounds[n][0] for n in names])
-    hi = np.log([bounds[n][1] for n in names])
-    defaults = {**effect.defaults(model0), **{o.name: float(candidate.options.get(o.name, o.default)) for o in nuisance}}
-    start = {**defaults, **(start or {})}
-    theta0 = np.log([min(max(start[n], bounds[n][0]), bounds[n][1]) for n in names])
-    cache: dict[tuple, np.ndarray] = {}
-
-    def values_of(theta: np.ndarray) -> dict[str, float]:
-        # exp(log(x)) may leave the bounds by a rounding error
-        return {n: float(min(max(math.exp(t), bounds[n][0]), bounds[n][1])) for n, t in zip(names, theta)}
-
-    def fun(theta: np.ndarray, stop) -> np.ndarray:
-        key = (stop,) + tuple(np.round(theta, 12))
-        if key not in cache:
-            try:
-                r = problem.residual(candidate, values_of(theta), stop).ravel()
-            except (FlexsimError, np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
-                raise FitFailure(str(exc)) from None
-            cache[key] = r if np.all(np.isfinite(r)) else np.full(r.shape, 1e6)
-        return cache[key]
-
-    def jac(theta: np.ndarray, stop) -> np.ndarray:
-        f0 = fun(theta, stop)
-        J = np.empty((f0.size, theta.size))
-        for i in range(theta.size):
-            step = 1e-3 if theta[i] + 1e-3 <= hi[i] else -1e-3
-            t = theta.copy()
-            t[i] += step
-            J[:, i] = (fun(t, stop) - f0) / step
-        return J
-
-    starts = [theta0]
-    if scan:
-        # coordinate scans on a log grid find each parameter's global basin on the first window; the best
-        # point of the last scan and the best one not next to it start the local fits
-        theta = theta0.copy()
-        for i, name in enumerate(names):
-            grid = np.log(log_grid(*bounds[name]))
-            costs = []
-            for g in grid:
-                trial = theta.copy()
-                trial[i] = g
-                costs.append(float(np.sum(fun(trial, stops[0]) ** 2)))
-            order = np.argsort(costs)
-            theta = theta.copy()
-            theta[i] = grid[order[0]]
-            starts = [theta.copy()]
-            for j in order[1:]:
-                if abs(int(j) - int(order[0])) >= 2:
-                    second = theta.copy()
-                    second[i] = grid[j]
-                    starts.append(second)
-                    break
+    obj = _Objective(problem, candidate, model0, nuisance, start)
+    names, lo, hi, fun, jac, values_of = obj.names, obj.lo, obj.hi, obj.fun, obj.jac, obj.values_of
+    if starts is not None:
+        starts = [np.asarray(t, dtype=float) for t in starts]
+    elif scan:
+        starts = obj.scan(stops[0])
+    else:
+        starts = [obj.theta0]
     theta = None
     for k, stop in enumerate(stops):
         best = None
@@ -273,16 +340,56 @@ def judge(job: Job, problem: Problem, cand, values: dict) -> dict:
     )
 
 
-def fit_one(job: Job, problem: Problem, model0: Model, cand: Candidate) -> dict:
-    """Fit one candidate on the fit segment and judge it on the held-out one; plain data (it crosses processes)."""
+def fit_one(job: Job, problem: Problem, model0: Model, cand: Candidate, screened: dict | None = None) -> dict:
+    """Fit one candidate on the fit segment and judge it on the held-out one; plain data (it crosses processes).
+
+    ``screened`` (a :func:`screen_one` result) continues the fit from its scan; the same values as without.
+    """
     t0 = _time.perf_counter()
     n0 = problem.evaluations
     out: dict = {"key": cand.key}
     try:
-        values, unc, at_bound, _ = fit_parameters(problem, cand, model0, job.stops)
+        values, unc, at_bound, _ = fit_parameters(problem, cand, model0, job.stops,
+                                                  starts=None if screened is None else screened["starts"])
         out.update(parameters=values, uncertainty=unc, at_bound=at_bound, **judge(job, problem, cand, values))
+    except (FitFailure, PluginError, FlexsimError) as exc:
+        out["failure"] = str(exc)
+    out["evaluations"] = problem.evaluations - n0 + (screened or {}).get("evaluations", 0)
+    out["seconds"] = _time.perf_counter() - t0 + (screened or {}).get("seconds", 0.0)
+    return out
+
+
+def screen_one(job: Job, problem: Problem, model0: Model, cand: Candidate) -> dict:
+    """The scan of one candidate on the first fit window (:func:`screen_parameters`); plain data."""
+    t0 = _time.perf_counter()
+    n0 = problem.evaluations
+    out: dict = {"key": cand.key}
+    try:
+        out.update(screen_parameters(problem, cand, model0, job.stops))
     except (FitFailure, PluginError, FlexsimError) as exc:
         out["failure"] = str(exc)
     out["evaluations"] = problem.evaluations - n0
     out["seconds"] = _time.perf_counter() - t0
     return out
+
+
+def stop_one(job: Job, problem: Problem, model0: Model, cand: Candidate, screened: dict) -> dict:
+    """A candidate stopped after its scan: judged at its best scan point, no uncertainty (it was not fitted)."""
+    t0 = _time.perf_counter()
+    n0 = problem.evaluations
+    values = dict(screened["values"])
+    out: dict = {"key": cand.key, "parameters": values, "uncertainty": {n: math.inf for n in values},
+                 "at_bound": [], "stopped": True}
+    try:
+        out.update(judge(job, problem, cand, values))
+    except (FitFailure, PluginError, FlexsimError) as exc:
+        out["failure"] = str(exc)
+    out["evaluations"] = problem.evaluations - n0 + screened.get("evaluations", 0)
+    out["seconds"] = _time.perf_counter() - t0 + screened.get("seconds", 0.0)
+    return out
+
+
+def can_win(screened: dict, best_cost: float) -> bool:
+    """Whether a screened candidate is fitted fully: its predicted first-window cost is within
+    :data:`CANNOT_WIN` times the best scan cost of all candidates (``best_cost``)."""
+    return "failure" not in screened and screened["predicted"] <= CANNOT_WIN * best_cost

@@ -48,6 +48,8 @@ def evidence(fit: CandidateFit, nominal: Comparison, heldout0: dict, t_split: fl
     chans = "; ".join(f"{c} {heldout0[c]:.3g} -> {fit.heldout.get(c, float('nan')):.3g}" for c in heldout0)
     text = (f"fitted on t < {t_split:.3g} s, it removes {100 * max(fit.removed, -9.99):.0f} % of the held-out excess error "
             f"(t > {t_split:.3g} s; RMS residual in noise units, nominal -> with the effect: {chans})")
+    if fit.stopped:
+        text += "; at the best point of its scan (stopped there: it cannot win)"
     if fit.at_bound:
         text += f"; {', '.join(fit.at_bound)} at the bound of its range"
     if fit.nuisance:
