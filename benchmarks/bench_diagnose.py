@@ -1,10 +1,21 @@
-"""Wall time and accuracy of ``flexsim diagnose`` on full-size runs (issue 6: 3 s at 2 kHz in under 60 s).
+"""Wall time and accuracy of ``flexsim diagnose`` on full-size runs (issue 11: a single-effect diagnose of the
+example under 15 s, a three-effect search under 60 s, on the 2-core machine).
 
 Run by hand::
 
-    .venv/bin/python benchmarks/bench_diagnose.py                 # the example file, then one study
+    .venv/bin/python benchmarks/bench_diagnose.py --before /tmp/diag-before   # parts 0 and 1, then the study
+    .venv/bin/python benchmarks/bench_diagnose.py --before /tmp/diag-before --speed-only --repeat 2
     .venv/bin/python benchmarks/bench_diagnose.py --seeds 3       # three random values per effect
     .venv/bin/python benchmarks/bench_diagnose.py --example-only
+
+Part 0 (with ``--before TREE``, a checkout of an earlier commit, e.g. ``git worktree add --detach
+/tmp/diag-before <commit>``) times, in one run and interleaved (before, after, before, after, ...), the whole
+command as a new user runs it, ``python -m flexsim diagnose MODEL RUN --json --quiet`` in a fresh process
+(start-up included, two worker processes), with each tree's code (``PYTHONPATH``): (a) the example
+``shared/data/example_damped.h5`` (one hidden effect), (b) a synthetic three-effect run made here (the example's
+torque, 3 s at 2 kHz, its noise levels, 64 elements; hidden: Kelvin-Voigt damping, a contact-force sensor gain
+and hub viscous friction). It prints each wall time, the verdict, the effects found and the machine load
+(``uptime``) before and after.
 
 Part 1 times the whole command ``flexsim diagnose models/liu2016.toml shared/data/example_damped.h5 -o
 REPORT`` (converged mesh, mode identification, report written) with one and with two worker processes.
@@ -19,6 +30,9 @@ the model with the effect applied (x noise) and wall time.
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -37,8 +51,62 @@ from flexsim.model.effects import apply_effects  # noqa: E402
 from flexsim.pool import blas_threads  # noqa: E402
 from flexsim.simulate.replay import synthesize  # noqa: E402
 
-EXAMPLE = REPO.parent / "shared" / "data" / "example_damped.h5"
+#: shared/ beside the repository, one level up (a worktree), or $FLEXSIM_SHARED (as tests/conftest.py)
+SHARED = next((p for p in [Path(os.environ.get("FLEXSIM_SHARED") or REPO.parent / "shared"), REPO.parent / "shared",
+                           REPO.parents[1] / "shared"] if p.is_dir()), REPO.parent / "shared")
+EXAMPLE = SHARED / "data" / "example_damped.h5"
 MODEL = REPO / "models" / "liu2016.toml"
+
+
+#: the three hidden effects of part 0 (b): distinct kinds, values inside the catalog's bounds, each visible
+THREE = [{"name": "kelvin_voigt_damping", "c": 1.2e-3},
+         {"name": "sensor_gain", "channel": "contact_force", "gain": 1.1},
+         {"name": "hub_viscous_friction", "b": 0.015}]
+
+
+def _load() -> str:
+    return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip().split("load average:")[-1].strip()
+
+
+def _command(tree: Path, run: Path) -> tuple[float, dict]:
+    """Wall time and JSON of ``python -m flexsim diagnose`` run with the code of ``tree``."""
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "flexsim", "diagnose", str(tree / "models" / "liu2016.toml"), str(run),
+                           "--json", "--quiet"], cwd=tree, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"{tree}: flexsim diagnose exited {proc.returncode}: {proc.stderr[-1000:]}")
+    return wall, json.loads(proc.stdout)
+
+
+def part0(before: Path, repeat: int) -> None:
+    spec = modelfile.load(MODEL)
+    t, tau, noise = example_torque()
+    true = apply_effects(ARMS[spec.arm].build(spec.params, 64), THREE)
+    with blas_threads(1):
+        m = synthesize(true, t, {"hub_torque": tau}, noise, seed=11)
+    print("Part 0: python -m flexsim diagnose models/liu2016.toml RUN --json --quiet, before "
+          f"({before}) and after ({REPO}), interleaved, {repeat} time(s) each")
+    print(f"  load average at the start: {_load()}")
+    with tempfile.TemporaryDirectory() as tmp:
+        three = Path(tmp) / "three_effects.h5"
+        measurement_mod.write(m, three)
+        hidden = ", ".join(f"{h['name']}" for h in THREE)
+        for label, run in (("(a) example_damped.h5 (kelvin_voigt_damping)", EXAMPLE),
+                           (f"(b) three hidden effects ({hidden})", three)):
+            print(f"  {label}")
+            walls: dict[str, list[float]] = {"before": [], "after": []}
+            for _ in range(repeat):
+                for name, tree in (("before", before), ("after", REPO)):
+                    wall, out = _command(tree, run)
+                    walls[name].append(wall)
+                    found = "; ".join(f"{e['effect']} " + ", ".join(f"{k} = {v:.5g}" for k, v in e["parameters"].items())
+                                      for e in out.get("effects", [])) or "-"
+                    print(f"    {name:6s} {wall:6.1f} s  verdict {out['verdict']}; effects: {found}", flush=True)
+            b, a = min(walls["before"]), min(walls["after"])
+            print(f"    best of {repeat}: before {b:.1f} s, after {a:.1f} s, ratio {b / a:.2f}")
+    print(f"  load average at the end: {_load()}")
 
 
 def part1() -> None:
@@ -133,7 +201,14 @@ def main() -> None:
     parser.add_argument("--example-only", action="store_true", help="part 1 only")
     parser.add_argument("--study-only", action="store_true", help="part 2 only")
     parser.add_argument("--effects", help="comma-separated hidden effects of part 2 (default: all)")
+    parser.add_argument("--before", type=Path, help="a checkout of an earlier commit: part 0 times it against this one")
+    parser.add_argument("--repeat", type=int, default=1, help="runs of each command in part 0 (default 1)")
+    parser.add_argument("--speed-only", action="store_true", help="part 0 only")
     args = parser.parse_args()
+    if args.before is not None:
+        part0(args.before.resolve(), args.repeat)
+        if args.speed_only:
+            return
     if not args.study_only:
         part1()
     if not args.example_only:

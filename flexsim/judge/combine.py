@@ -171,7 +171,7 @@ def _fit_set(job: Job, problem: Problem, model0, members: Sequence[Candidate], t
     return comb, values, unc, at_bound
 
 
-def _screen(job, problem, model0, members, tables) -> tuple[float, list[dict]]:
+def screen_set(job, problem, model0, members, tables) -> tuple[float, list[dict]]:
     """A short joint fit on the fit segment: its cost sum(r²)/2 and the values reached (inf when it fails)."""
     try:
         comb, values, _, _ = _fit_set(job, problem, model0, members, tables, job.stops[:2], nfev=SCREEN_NFEV)
@@ -181,16 +181,41 @@ def _screen(job, problem, model0, members, tables) -> tuple[float, list[dict]]:
     return 0.5 * float(np.sum(r**2)), comb.split(values)
 
 
-def _trial(job, problem, model0, members, tables, say) -> dict | None:
-    """Fit ``members`` jointly on the fit segment and judge them on the held-out one; None when it fails."""
+def trial_set(job, problem, model0, members, tables) -> dict:
+    """Fit ``members`` jointly on the fit segment and judge them on the held-out one; plain data (it crosses
+    processes): ``tables``, ``info`` and the judgement, or ``failure``."""
     info: dict = {}
     try:
         comb, values, unc, _ = _fit_set(job, problem, model0, members, tables, job.stops, info)
         judged = judge(job, problem, comb, values)
     except (FitFailure, PluginError, FlexsimError, np.linalg.LinAlgError) as exc:
-        say(f"  {' + '.join(m.label for m in members)}: could not be fitted ({exc})")
-        return None
-    return {"members": list(members), "tables": comb.split(values), "info": info, **judged}
+        return {"failure": str(exc)}
+    return {"tables": comb.split(values), "info": info, **judged}
+
+
+#: the tasks of the search a :data:`Mapper` runs
+TASKS = {"screen": screen_set, "trial": trial_set}
+
+#: runs ``TASKS[kind](job, problem, model0, members, tables)`` for each (members, tables), results in order
+#: (diagnose runs them in its worker processes)
+Mapper = Callable[[str, list], list]
+
+
+def in_process(job, problem, model0) -> Mapper:
+    """A :data:`Mapper` that runs the tasks one after the other in this process."""
+    return lambda kind, items: [TASKS[kind](job, problem, model0, members, tables) for members, tables in items]
+
+
+def _trials(run: Mapper, items: list, say) -> list[dict | None]:
+    """Trials of several sets (``run``), with the members attached; None (and a line) for a failed fit."""
+    out = []
+    for (members, _), result in zip(items, run("trial", items)):
+        if "failure" in result:
+            say(f"  {' + '.join(m.label for m in members)}: could not be fitted ({result['failure']})")
+            out.append(None)
+        else:
+            out.append({"members": list(members), **result})
+    return out
 
 
 def _max_correlation(info: dict, new: int) -> tuple[float, int]:
@@ -244,8 +269,14 @@ def separating_band(info: dict, a: int, b: int, fs: float, n_outputs: int) -> tu
     return band
 
 
-def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say: Progress) -> Selection:
-    """Forward selection with backward checks (module docstring), starting from the best single fit ``fits[0]``."""
+def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say: Progress,
+           run: Mapper | None = None) -> Selection:
+    """Forward selection with backward checks (module docstring), starting from the best single fit ``fits[0]``.
+
+    ``run`` runs the screening fits and the trials of a step side by side (default: one after the other,
+    in this process); the result does not depend on it.
+    """
+    run = run or in_process(job, problem, model0)
     singles = [f for f in fits if not f.failure]
     first = singles[0]
     fs = 1.0 / float(np.median(np.diff(job.measurement.time)))
@@ -264,17 +295,14 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
             break
         say(f"step {len(current['members']) + 1}: screening {len(trying)} candidates with "
             f"{' + '.join(m.label for m in current['members'])} (held-out {current['score']:.3g} x noise)")
-        screened = []
-        for f in trying:
-            cost, tables = _screen(job, problem, model0, current["members"] + [f.candidate],
-                                   current["tables"] + [dict(f.parameters)])
-            screened.append((cost, f.candidate.label, f, tables))
+        items = [(current["members"] + [f.candidate], current["tables"] + [dict(f.parameters)]) for f in trying]
+        screened = [(cost, f.candidate.label, f, tables)
+                    for f, (cost, tables) in zip(trying, run("screen", items))]
         screened.sort(key=lambda x: x[:2])
+        best = [(f, tables) for cost, _, f, tables in screened[:TRY] if math.isfinite(cost)]
         trials = []
-        for cost, _, f, tables in screened[:TRY]:
-            if not math.isfinite(cost):
-                continue
-            t = _trial(job, problem, model0, current["members"] + [f.candidate], tables, say)
+        for (f, _), t in zip(best, _trials(run, [(current["members"] + [f.candidate], tables) for f, tables in best],
+                                           say)):
             if t is not None:
                 say(f"  + {f.candidate.label}: held-out {t['score']:.3g} x noise")
                 trials.append(t)
@@ -308,14 +336,21 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
         steps.append(Step(f"add {current['members'][-1].label}", [m.label for m in current["members"]],
                           [dict(x) for x in current["tables"]], current["score"], current["removed"],
                           dict(current["heldout"]), dict(current["full"])))
-        # backward check: drop an earlier member that no longer earns its parameters
-        for i in range(len(current["members"]) - 2, -1, -1):
+        # backward check: drop an earlier member that no longer earns its parameters (the trials without each
+        # earlier member are fitted side by side; taken in turn, last member first, as before)
+        def without(i: int) -> tuple[list, list]:
+            return ([m for k, m in enumerate(current["members"]) if k != i],
+                    [x for k, x in enumerate(current["tables"]) if k != i])
+
+        order = list(range(len(current["members"]) - 2, -1, -1))
+        backs = dict(zip(order, _trials(run, [without(i) for i in order], say)))
+        changed = False
+        for i in order:
             if len(current["members"]) < 2:
                 break
-            rest = [m for k, m in enumerate(current["members"]) if k != i]
-            tables = [x for k, x in enumerate(current["tables"]) if k != i]
-            t = _trial(job, problem, model0, rest, tables, say)
+            t = _trials(run, [without(i)], say)[0] if changed else backs[i]  # after a drop, from the new set
             if t is not None and t["score"] <= current["score"]:
+                changed = True
                 dropped = current["members"][i].label
                 say(f"  dropping {dropped}: held-out {t['score']:.3g} without it vs {current['score']:.3g}")
                 current = t

@@ -68,7 +68,7 @@ from flexsim.errors import FlexsimError, PluginError
 from flexsim.files import modelfile
 from flexsim.judge.apply import applied_model_text
 from flexsim.judge.candidates import Candidate, CandidateFit, candidates
-from flexsim.judge.combine import Selection, select
+from flexsim.judge.combine import TASKS, Selection, select
 from flexsim.judge.configuration import with_measured_configuration
 from flexsim.judge.compare import Comparison, check_compatible, compare, compared_outputs, finite_json
 from flexsim.judge.fit import (FitFailure, Job, Problem, can_win, channel_ratio, fit_one, fit_parameters, fit_stops,
@@ -331,7 +331,9 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         job = Job(spec=spec, measurement=measurement, outputs=list(outputs), sigma=dict(sigma), split=split,
                    stops=stops, elements=elements, heldout0=heldout0, full0=full0)
         problem = job.problem()
-        fits = _fit_all(job, problem, cands, model0, pool, say)
+        token = uuid.uuid4().hex
+        runner = _Runner(job, problem, model0, pool, token, say)
+        fits = _fit_all(job, problem, cands, model0, pool, say, token=token)
 
         fits.sort(key=lambda f: (bool(f.failure), f.score))
         matched = bool(np.all(full0 <= NOISE_MATCH))
@@ -343,17 +345,16 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         else:
             verdict = "unexplained"
 
-        # final fits on the whole record for the best candidates
-        for fit in fits[:REFIT]:
-            if fit.failure or (best is not None and fit.score > 3.0 * best.score):
+        # final fits on the whole record for the best candidates (side by side)
+        refits = [fit for fit in fits[:REFIT]
+                  if not fit.failure and not (best is not None and fit.score > 3.0 * best.score)]
+        if refits:
+            say(f"refitting {', '.join(f.candidate.label for f in refits)} on the whole record")
+        for fit, out in zip(refits, runner("refit", [([f.candidate], dict(f.parameters)) for f in refits])):
+            if "failure" in out:
+                say(f"  refit of {fit.candidate.label} failed ({out['failure']}); keeping the fit-segment values")
                 continue
-            say(f"refitting {fit.candidate.label} on the whole record")
-            try:
-                values, unc, at_bound, R = fit_parameters(problem, fit.candidate, model0, [None], start=fit.parameters,
-                                                scan=False)
-            except (FitFailure, PluginError, FlexsimError) as exc:
-                say(f"  refit failed ({exc}); keeping the fit-segment values")
-                continue
+            values, unc, at_bound, R = out["values"], out["uncertainty"], out["at_bound"], out["R"]
             fit.parameters, fit.uncertainty, fit.at_bound, fit.refit = values, unc, at_bound, True
             fit.full = {c: (rms(R[:, j] * S[j]) / (rms(Y[:, j]) or 1.0), float(rms(R[:, j])))
                         for j, c in enumerate(outputs)}
@@ -363,7 +364,7 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         # several effects at once: forward selection with backward checks (flexsim.judge.combine)
         selection = None
         if not matched and best is not None:
-            selection = select(job, problem, model0, fits, say)
+            selection = select(job, problem, model0, fits, say, run=runner)
             verdict = selection.fits[0].candidate.name if selection.removed >= EXPLAINED else "unexplained"
         final = None
         if selection is not None:
@@ -431,6 +432,54 @@ def _worker_fit(token: str, job: Job, name: str, options: dict, stage: str = "fi
 _STAGES = {"screen": screen_one, "fit": fit_one, "stop": stop_one}
 
 
+def _candidate(name: str, options: dict) -> Candidate:
+    effect = get_effect(name)()
+    return Candidate(effect, dict(options), effect.key(options), effect.label(options))
+
+
+def _refit(job: Job, problem: Problem, model0: Model, members: list, start: dict) -> dict:
+    """A single candidate fitted on the whole record from ``start`` (step 6); plain data."""
+    try:
+        values, unc, at_bound, R = fit_parameters(problem, members[0], model0, [None], start=start, scan=False)
+    except (FitFailure, PluginError, FlexsimError) as exc:
+        return {"failure": str(exc)}
+    return {"values": values, "uncertainty": unc, "at_bound": at_bound, "R": R}
+
+
+def _worker_task(token: str, job: Job, kind: str, members: list[tuple[str, dict]], payload) -> object:
+    """A task of the search (``flexsim.judge.combine.TASKS``) or a refit, in a worker process."""
+    if _WORKER.get("token") != token:
+        problem = job.problem()
+        _WORKER.update(token=token, problem=problem, model0=problem.base_build([]))
+    cands = [_candidate(name, options) for name, options in members]
+    fn = _refit if kind == "refit" else TASKS[kind]
+    return fn(job, _WORKER["problem"], _WORKER["model0"], cands, payload)
+
+
+class _Runner:
+    """Tasks on the candidates' worker processes when there are any (else here); results in order."""
+
+    def __init__(self, job: Job, problem: Problem, model0: Model, pool, token: str, say: Progress):
+        self.job, self.problem, self.model0, self.pool, self.token, self.say = job, problem, model0, pool, token, say
+
+    def __call__(self, kind: str, items: list) -> list:
+        results: dict[int, object] = {}
+        if self.pool is not None and len(items) > 1:
+            try:
+                args = [(self.token, self.job, kind, [(m.name, dict(m.options)) for m in members], payload)
+                        for members, payload in items]
+                for batch in self.pool.batches(_worker_task, args):
+                    results.update(batch)
+            except Exception as exc:  # a worker died or the task could not be sent: the rest here
+                self.say(f"worker processes failed ({type(exc).__name__}: {exc}); continuing in this process")
+                self.pool = None
+        fn = _refit if kind == "refit" else TASKS[kind]
+        for i, (members, payload) in enumerate(items):
+            if i not in results:
+                results[i] = fn(self.job, self.problem, self.model0, list(members), payload)
+        return [results[i] for i in range(len(items))]
+
+
 def _start_pool(workers: int) -> Pool | None:
     """A pool of worker processes, started now so that they are ready when the fits begin.
 
@@ -465,7 +514,7 @@ def _nonlinear_first(cands: list[Candidate], model0: Model, problem: Problem) ->
 
 
 def _fit_all(job: Job, problem: Problem, cands: list[Candidate], model0: Model, pool, say: Progress,
-             screen: bool = True) -> list[CandidateFit]:
+             screen: bool = True, token: str | None = None) -> list[CandidateFit]:
     """Fit every candidate, in the worker processes of ``pool`` (one BLAS thread each) or in this one.
 
     With ``screen``, in two rounds: every candidate's scan on the first window (``flexsim.judge.fit.screen_one``),
@@ -475,7 +524,7 @@ def _fit_all(job: Job, problem: Problem, cands: list[Candidate], model0: Model, 
     nominal = float(np.sqrt(np.mean(job.heldout0**2)))
     order = _nonlinear_first(cands, model0, problem)
     results: dict[str, dict] = {}
-    token = uuid.uuid4().hex
+    token = token or uuid.uuid4().hex
     use_pool = [pool is not None and len(cands) > 1]
 
     def run(tasks: list[tuple[Candidate, str, dict | None]]) -> dict[str, dict]:
