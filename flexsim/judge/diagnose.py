@@ -260,6 +260,7 @@ def diagnose(
     modes: bool = True,
     progress: Progress | None = None,
     workers: int | None = None,
+    screen: bool = True,
 ) -> Diagnosis:
     """Rank the candidate effects by the error they remove on held-out data (module docstring).
 
@@ -280,6 +281,9 @@ def diagnose(
     workers
         Processes that fit candidates side by side (one BLAS thread each); default: the CPU count, at
         most 2. The results do not depend on it.
+    screen
+        Scan every candidate first and fit fully only those that can win (``flexsim.judge.fit.can_win``);
+        False fits every candidate fully (the reference the screen is tested against).
     """
     wall0 = _time.perf_counter()
     say = progress or (lambda text: None)
@@ -290,13 +294,14 @@ def diagnose(
         workers = min(2, os.cpu_count() or 1)
     pool = _start_pool(workers) if workers > 1 else None
     try:
-        return _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0)
+        return _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0, screen)
     finally:
         if pool is not None:
             pool.close()
 
 
-def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0) -> Diagnosis:
+def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0,
+              screen: bool = True) -> Diagnosis:
     where = spec.path or spec.name
 
     def build_spec(n: int) -> Model:
@@ -333,7 +338,7 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         problem = job.problem()
         token = uuid.uuid4().hex
         runner = _Runner(job, problem, model0, pool, token, say)
-        fits = _fit_all(job, problem, cands, model0, pool, say, token=token)
+        fits = _fit_all(job, problem, cands, model0, pool, say, screen=screen, token=token)
 
         fits.sort(key=lambda f: (bool(f.failure), f.score))
         matched = bool(np.all(full0 <= NOISE_MATCH))
