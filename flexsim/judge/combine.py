@@ -24,6 +24,10 @@ search adds effects one at a time (``flexsim.judge.diagnose``, step 7):
 3. **Backward check.** After a step, each earlier member is dropped in turn
    and the rest refitted; a member whose removal gives a score no worse is
    dropped (it no longer earns its parameters' penalty).
+
+The screening fits, the trials and the backward fits of a step are
+independent: ``select`` hands them to a :data:`Mapper` (diagnose's worker
+pool), which runs them side by side.
 4. **Stop** when the held-out excess error Σ_c sqrt((r_c² − 1 − δ)+) of the
    set is zero (the noise explains what is left), when no trial lowers the
    score, or at :data:`MAX_EFFECTS` effects.

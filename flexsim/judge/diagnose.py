@@ -19,6 +19,10 @@ leaves on data the fit did not see:
    reflective) from the two best scan points, on windows twice as long each
    time up to t_s (the basin of a parameter that shifts frequencies narrows
    as the record grows, so each window starts inside the next one's).
+   Every candidate is scanned first; one that cannot win (a Gauss-Newton
+   step from its best scan point predicts a first-window cost above
+   ``flexsim.judge.fit.CANNOT_WIN`` times the best scan cost) stops there
+   and is judged at that point (``flexsim.judge.fit.can_win``).
 4. **Judge** on the held-out segment: per channel r_c = RMS(e_c)/σ_c, the
    score sqrt(mean_c r_c²), multiplied by 1.05 per parameter beyond the first
    (a candidate with more parameters must lower the held-out error by 5 %
@@ -42,7 +46,9 @@ leaves on data the fit did not see:
 
 The candidates are fitted side by side in worker processes (two on a
 2-core machine, :class:`flexsim.pool.Pool`, forked so that they share the
-problem), each with one BLAS thread; the results do not depend on it.
+problem), each with one BLAS thread; the refits and the search for several
+effects (``flexsim.judge.combine``) use the same pool. The results do not
+depend on it.
 
 Errors in the JSON are RMS(residual)/RMS(measured), averaged over output
 channels, over the whole record.

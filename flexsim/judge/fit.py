@@ -4,14 +4,19 @@ The objective is the weighted residual (y − ŷ)/σ of all output channels,
 each ŷ a replay (``flexsim.simulate.replay.simulate_outputs``) of the model
 with the candidate applied, over log-parameters within the effect's bounds:
 a log-spaced scan of each parameter on a short initial window
-(:func:`fit_stops`), then ``scipy.optimize.least_squares`` (trust-region
+(:func:`fit_stops`; every other grid point, then around the best, see
+:meth:`_Objective.scan`), then ``scipy.optimize.least_squares`` (trust-region
 reflective) from the two best scan points, on windows twice as long each
 time up to the split (the basin of a parameter that shifts frequencies
 narrows as the record grows, so each window starts inside the next one's).
 Standard uncertainties come from the Jacobian, scaled by the residual
 variance and by the residual's correlation time (Bates & Watts, *Nonlinear
 Regression Analysis*, 1988, sec. 2.3). :func:`fit_one` judges a fit on the
-held-out segment (``flexsim.judge.diagnose``, steps 3 and 4).
+held-out segment (``flexsim.judge.diagnose``, steps 3 and 4);
+:func:`screen_one` scans a candidate first and :func:`can_win` decides from a
+Gauss-Newton prediction whether it is fitted on (:func:`fit_one` with the
+scan's start points: the same values) or judged at its best scan point
+(:func:`stop_one`).
 """
 
 from __future__ import annotations
