@@ -120,3 +120,24 @@ def test_screen_keeps_the_full_fit_values(both):
     # the winner's values, refitted on the whole record, are those of the full fit
     assert screened.effects[0].parameters["c"] == pytest.approx(full.effects[0].parameters["c"], rel=1e-12)
     assert screened.effects[0].parameters["c"] == pytest.approx(1.5e-3, rel=0.10)
+
+
+def test_mode_identification_reports_progress():
+    """identify_modes says what it does (compare's mode identification is not a silent wait) and still finds
+    the mode: one mode of 12 Hz, damping ratio 0.05, driven by a chirp; noise 1 % of the response."""
+    from flexsim.judge.modes import _mode_response, identify_modes
+
+    fs, f0, zeta = 1000.0, 12.0, 0.05
+    t = np.arange(0.0, 2.0, 1.0 / fs)
+    u = np.sin(2 * np.pi * (1.0 * t + 10.0 * t**2))
+    y = _mode_response(2 * np.pi * f0, zeta, 1.0 / fs, u, "linear")[:, :1]
+    sigma = 0.01 * float(np.std(y))
+    y = y + np.random.default_rng(3).normal(0.0, sigma, y.shape)
+    lines: list[str] = []
+    found = identify_modes(t, u[:, None], y, np.array([sigma]), [{"frequency_hz": 10.0, "damping_ratio": 0.02}],
+                           progress=lines.append)
+    assert any("grid pass 1/2" in x for x in lines) and any("grid pass 2/2" in x for x in lines)
+    assert any("least squares" in x for x in lines)
+    # noise 1 % of the response over 2000 samples: the frequency to well under 1 %, the damping to 10 %
+    assert found[0]["frequency_hz"] == pytest.approx(f0, rel=0.01)
+    assert found[0]["damping_ratio"] == pytest.approx(zeta, rel=0.10)

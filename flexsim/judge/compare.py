@@ -157,7 +157,7 @@ def check_compatible(model: Model, measurement, where: str = "") -> None:
 
 def compare(model: Model, measurement, replayed: Result, convergence: Convergence | None = None,
             model_name: str = "model", model_path: str = "", modes: bool = True,
-            replay_modes: bool = True) -> Comparison:
+            replay_modes: bool = True, progress: Callable[[str], None] | None = None) -> Comparison:
     """Metrics of a replay (:func:`flexsim.simulate.replay.replay`) against the measurement (module docstring).
 
     ``modes`` identifies natural frequencies and damping ratios from the data (a few seconds);
@@ -175,7 +175,7 @@ def compare(model: Model, measurement, replayed: Result, convergence: Convergenc
             try:
                 table = mode_table(model, measurement, outputs,
                                    {n: replayed.channels[n] for n in outputs} if replay_modes else None,
-                                   {n: c.noise_std for n, c in channels.items()})
+                                   {n: c.noise_std for n, c in channels.items()}, progress=progress)
             except (np.linalg.LinAlgError, ValueError, FloatingPointError):
                 table = []
     return Comparison(model_name=model_name, model_path=model_path, effects=list(model.info.get("effects", [])),
@@ -209,5 +209,6 @@ def compare_spec(spec, measurement, refine: bool = True, tolerance: float = 0.1,
     with blas_threads(1):
         replayed, conv, model = converged_replay(build, measurement, spec.elements, outputs, tolerance=tolerance,
                                                  max_elements=max_elements, refine=refine, progress=progress)
-    comparison = compare(model, measurement, replayed, conv, spec.name, spec.path or "", modes=modes)
+    comparison = compare(model, measurement, replayed, conv, spec.name, spec.path or "", modes=modes,
+                         progress=progress)
     return comparison, model

@@ -323,7 +323,7 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         elements = int(model0.info.get("elements", spec.elements))
         sigma, _ = channel_scales(measurement, outputs, rep0.channels)
         nominal = compare(model0, measurement, rep0, conv0, spec.name, spec.path or "", modes=modes,
-                          replay_modes=False)
+                          replay_modes=False, progress=say)
         say(f"nominal: {nominal.verdict()}")
 
         Y = np.column_stack([measurement.channels[n].values for n in outputs])
@@ -391,7 +391,7 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
                                                    outputs, tolerance=tolerance, max_elements=max_elements,
                                                    refine=refine, progress=say)
             final = compare(model1, measurement, rep1, conv1, f"{spec.name} + {label}",
-                            "", modes=modes and verdict != "unexplained", replay_modes=False)
+                            "", modes=modes and verdict != "unexplained", replay_modes=False, progress=say)
             for f in chosen:
                 f.full = {c: (final.channels[c].error, final.channels[c].error_noise) for c in outputs}
             far = [c for c in outputs if final.channels[c].error_noise > LEFT]

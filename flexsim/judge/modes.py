@@ -11,7 +11,7 @@ model's from the eigenvalues of its state matrix (``flexsim.linear.statespace``)
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import scipy.linalg as la
@@ -116,7 +116,8 @@ def _projection_residual(basis: np.ndarray, Y: np.ndarray) -> np.ndarray:
 
 
 def identify_modes(time: np.ndarray, U: np.ndarray, Y: np.ndarray, sigma: np.ndarray, guesses: Sequence[dict],
-                   hold: str = "linear", initial: str = "rest", max_nfev: int = 30) -> list[dict]:
+                   hold: str = "linear", initial: str = "rest", max_nfev: int = 30,
+                   progress: Callable[[str], None] | None = None) -> list[dict]:
     """Natural frequencies and damping ratios from input-output data (output-error modal fit).
 
     Parameters
@@ -129,6 +130,8 @@ def identify_modes(time: np.ndarray, U: np.ndarray, Y: np.ndarray, sigma: np.nda
         Starting modes ``{"frequency_hz", "damping_ratio"}`` (the model's), lowest first.
     hold, initial
         The measurement's input hold and initial state (equilibrium: offsets removed).
+    progress
+        Called with a line of text at each stage (the grid passes, the least-squares fit).
 
     Returns
     -------
@@ -172,7 +175,9 @@ def identify_modes(time: np.ndarray, U: np.ndarray, Y: np.ndarray, sigma: np.nda
     theta = np.concatenate([np.log(w0), np.log(z0)])
     # a start in the right basin: a grid over (frequency, damping) of each mode in turn, lowest first, twice
     # (the second pass sees the other modes where the first put them)
+    say = progress or (lambda text: None)
     for sweep in range(2):
+        say(f"identifying {K} modes: grid pass {sweep + 1}/2 ({K * 46} fits of the modal basis)")
         for k in range(K):
             best, best_cost = (theta[k], theta[K + k]), float(np.sum(resid(theta) ** 2))
             for lw in np.linspace(lo[k], hi[k], 11)[1:-1]:
@@ -184,6 +189,7 @@ def identify_modes(time: np.ndarray, U: np.ndarray, Y: np.ndarray, sigma: np.nda
                         best, best_cost = (lw, math.log(z)), cost
             theta[k], theta[K + k] = best
     theta = np.clip(theta, lo + 1e-9, hi - 1e-9)
+    say(f"identifying {K} modes: least squares on {2 * K} frequencies and damping ratios")
     sol = least_squares(resid, theta, bounds=(lo, hi), diff_step=1e-5, max_nfev=max_nfev, x_scale=1.0)
     J = sol.jac
     dof = max(1, sol.fun.size - sol.x.size)
@@ -206,11 +212,13 @@ def identify_modes(time: np.ndarray, U: np.ndarray, Y: np.ndarray, sigma: np.nda
 
 
 def mode_table(model: Model, measurement, outputs: Sequence[str], simulated: dict[str, np.ndarray] | None = None,
-               sigma: dict[str, float] | None = None, max_modes: int = 6) -> list[dict]:
+               sigma: dict[str, float] | None = None, max_modes: int = 6,
+               progress: Callable[[str], None] | None = None) -> list[dict]:
     """Model modes beside the modes identified from the data (and from the model's replay, when given).
 
     The modes compared are the model's oscillatory modes inside the band the
-    input excites (and below 0.4 f_s), at most ``max_modes``.
+    input excites (and below 0.4 f_s), at most ``max_modes``. ``progress`` is
+    called with a line of text at each stage of each identification.
     """
     time = np.asarray(measurement.time)
     if np.any(np.abs(np.diff(time) - (time[1] - time[0])) > 1e-9 * (time[1] - time[0])):
@@ -224,11 +232,14 @@ def mode_table(model: Model, measurement, outputs: Sequence[str], simulated: dic
         return []
     sig = np.array([(sigma or {}).get(name) or measurement.channels[name].noise_std or 1.0 for name in outputs])
     Y = np.column_stack([measurement.channels[name].values for name in outputs])
-    data = identify_modes(time, U, Y, sig, modes, measurement.input_hold, measurement.initial_state)
+    say = progress or (lambda text: None)
+    data = identify_modes(time, U, Y, sig, modes, measurement.input_hold, measurement.initial_state,
+                          progress=lambda text: say(f"data: {text}"))
     sim = None
     if simulated is not None:
         Ys = np.column_stack([simulated[name] for name in outputs])
-        sim = identify_modes(time, U, Ys, sig, modes, measurement.input_hold, measurement.initial_state)
+        sim = identify_modes(time, U, Ys, sig, modes, measurement.input_hold, measurement.initial_state,
+                             progress=lambda text: say(f"replay: {text}"))
     table = []
     for k, mode in enumerate(modes):
         row = {"mode": k + 1, "model_frequency_hz": mode["frequency_hz"], "model_damping_ratio": mode["damping_ratio"],
