@@ -141,3 +141,20 @@ def test_mode_identification_reports_progress():
     # noise 1 % of the response over 2000 samples: the frequency to well under 1 %, the damping to 10 %
     assert found[0]["frequency_hz"] == pytest.approx(f0, rel=0.01)
     assert found[0]["damping_ratio"] == pytest.approx(zeta, rel=0.10)
+
+
+@pytest.mark.slow  # two whole diagnoses with a two-effect search (~20 s of CPU); the default suite has the search once
+def test_search_in_the_pool_gives_the_same_set(run):
+    """The refits and the search's fits in the worker pool give the values of the same fits one after the other."""
+    from test_diagnose_sets import LINEAR, SETS
+
+    m = measured_run(SETS["two"])
+    spec = modelfile.parse(tomllib.loads(MODEL.format(elements=ELEMENTS)), None)
+    kw = dict(names=LINEAR, refine=False, modes=False)
+    pooled, alone = diagnose(spec, m, workers=2, **kw), diagnose(spec, m, workers=1, **kw)
+    assert [f.candidate.key for f in pooled.effects] == [f.candidate.key for f in alone.effects]
+    assert len(pooled.effects) == 2
+    for a, b in zip(pooled.effects, alone.effects):
+        for name, value in b.parameters.items():
+            # the same operations in another process (one BLAS thread each): equal to rounding
+            assert a.parameters[name] == pytest.approx(value, rel=1e-12), f"{a.candidate.label}.{name}"
