@@ -101,7 +101,8 @@ def part0(before: Path, repeat: int) -> None:
                 for name, tree in (("before", before), ("after", REPO)):
                     wall, out = _command(tree, run)
                     walls[name].append(wall)
-                    found = "; ".join(f"{e['effect']} " + ", ".join(f"{k} = {v:.5g}" for k, v in e["parameters"].items())
+                    found = "; ".join(f"{e['effect']} " + ", ".join(f"{k} = {v:.5g}"
+                                                                     for k, v in e["parameters"].items())
                                       for e in out.get("effects", [])) or "-"
                     print(f"    {name:6s} {wall:6.1f} s  verdict {out['verdict']}; effects: {found}", flush=True)
             b, a = min(walls["before"]), min(walls["after"])

@@ -142,7 +142,8 @@ class _Objective:
 
     def values_of(self, theta: np.ndarray) -> dict[str, float]:
         # exp(log(x)) may leave the bounds by a rounding error
-        return {n: float(min(max(math.exp(t), self.bounds[n][0]), self.bounds[n][1])) for n, t in zip(self.names, theta)}
+        return {n: float(min(max(math.exp(t), self.bounds[n][0]), self.bounds[n][1]))
+                for n, t in zip(self.names, theta)}
 
     def fun(self, theta: np.ndarray, stop) -> np.ndarray:
         key = (stop,) + tuple(np.round(theta, 12))
