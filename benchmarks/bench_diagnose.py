@@ -5,6 +5,7 @@ Run by hand::
 
     .venv/bin/python benchmarks/bench_diagnose.py --before /tmp/diag-before   # parts 0 and 1, then the study
     .venv/bin/python benchmarks/bench_diagnose.py --before /tmp/diag-before --speed-only --repeat 2
+    .venv/bin/python benchmarks/bench_diagnose.py --before /tmp/diag-before --speed-only --example-only --repeat 3
     .venv/bin/python benchmarks/bench_diagnose.py --seeds 3       # three random values per effect
     .venv/bin/python benchmarks/bench_diagnose.py --example-only
 
@@ -80,7 +81,7 @@ def _command(tree: Path, run: Path) -> tuple[float, dict]:
     return wall, json.loads(proc.stdout)
 
 
-def part0(before: Path, repeat: int) -> None:
+def part0(before: Path, repeat: int, example_only: bool = False) -> None:
     spec = modelfile.load(MODEL)
     t, tau, noise = example_torque()
     true = apply_effects(ARMS[spec.arm].build(spec.params, 64), THREE)
@@ -93,8 +94,9 @@ def part0(before: Path, repeat: int) -> None:
         three = Path(tmp) / "three_effects.h5"
         measurement_mod.write(m, three)
         hidden = ", ".join(f"{h['name']}" for h in THREE)
-        for label, run in (("(a) example_damped.h5 (kelvin_voigt_damping)", EXAMPLE),
-                           (f"(b) three hidden effects ({hidden})", three)):
+        cases = [("(a) example_damped.h5 (kelvin_voigt_damping)", EXAMPLE),
+                 (f"(b) three hidden effects ({hidden})", three)]
+        for label, run in cases[:1] if example_only else cases:
             print(f"  {label}")
             walls: dict[str, list[float]] = {"before": [], "after": []}
             for _ in range(repeat):
@@ -207,7 +209,7 @@ def main() -> None:
     parser.add_argument("--speed-only", action="store_true", help="part 0 only")
     args = parser.parse_args()
     if args.before is not None:
-        part0(args.before.resolve(), args.repeat)
+        part0(args.before.resolve(), args.repeat, args.example_only)
         if args.speed_only:
             return
     if not args.study_only:
