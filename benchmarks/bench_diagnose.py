@@ -201,7 +201,7 @@ def part2(seeds: int, only: list[str] | None) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=1, help="random values per effect (default 1)")
-    parser.add_argument("--example-only", action="store_true", help="part 1 only")
+    parser.add_argument("--example-only", action="store_true", help="the example only: part 1 (with --speed-only: case (a) of part 0)")
     parser.add_argument("--study-only", action="store_true", help="part 2 only")
     parser.add_argument("--effects", help="comma-separated hidden effects of part 2 (default: all)")
     parser.add_argument("--before", type=Path, help="a checkout of an earlier commit: part 0 times it against this one")
