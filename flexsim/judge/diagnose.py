@@ -19,6 +19,10 @@ leaves on data the fit did not see:
    reflective) from the two best scan points, on windows twice as long each
    time up to t_s (the basin of a parameter that shifts frequencies narrows
    as the record grows, so each window starts inside the next one's).
+   Every candidate is scanned first; one that cannot win (a Gauss-Newton
+   step from its best scan point predicts a first-window cost above
+   ``flexsim.judge.fit.CANNOT_WIN`` times the best scan cost) stops there
+   and is judged at that point (``flexsim.judge.fit.can_win``).
 4. **Judge** on the held-out segment: per channel r_c = RMS(e_c)/σ_c, the
    score sqrt(mean_c r_c²), multiplied by 1.05 per parameter beyond the first
    (a candidate with more parameters must lower the held-out error by 5 %
@@ -42,7 +46,9 @@ leaves on data the fit did not see:
 
 The candidates are fitted side by side in worker processes (two on a
 2-core machine, :class:`flexsim.pool.Pool`, forked so that they share the
-problem), each with one BLAS thread; the results do not depend on it.
+problem), each with one BLAS thread; the refits and the search for several
+effects (``flexsim.judge.combine``) use the same pool. The results do not
+depend on it.
 
 Errors in the JSON are RMS(residual)/RMS(measured), averaged over output
 channels, over the whole record.
@@ -68,10 +74,11 @@ from flexsim.errors import FlexsimError, PluginError
 from flexsim.files import modelfile
 from flexsim.judge.apply import applied_model_text
 from flexsim.judge.candidates import Candidate, CandidateFit, candidates
-from flexsim.judge.combine import Selection, select
+from flexsim.judge.combine import TASKS, Selection, select
 from flexsim.judge.configuration import with_measured_configuration
 from flexsim.judge.compare import Comparison, check_compatible, compare, compared_outputs, finite_json
-from flexsim.judge.fit import FitFailure, Job, Problem, channel_ratio, fit_one, fit_parameters, fit_stops
+from flexsim.judge.fit import (FitFailure, Job, Problem, can_win, channel_ratio, fit_one, fit_parameters, fit_stops,
+                               screen_one, stop_one)
 from flexsim.judge.refine import converged_replay
 from flexsim.judge.residuals import NOISE_MATCH, channel_scales, rms
 from flexsim.judge.verdict import EXPLAINED, LEFT, criteria_text, describe, evidence, leftover
@@ -188,7 +195,8 @@ class Diagnosis:
                  "refit_on_whole_record": f.refit, "at_bound": f.at_bound,
                  "refined_options": {n: {"value": v, "uncertainty": u} for n, (v, u) in f.nuisance.items()},
                  "full_record": {c: {"error": v[0], "error_noise": v[1]} for c, v in f.full.items()},
-                 "failure": f.failure or None, "evaluations": f.evaluations, "seconds": f.seconds}
+                 "failure": f.failure or None, "stopped_after_scan": f.stopped, "evaluations": f.evaluations,
+                 "seconds": f.seconds}
                 for f in self.ranking
             ],
             "skipped": self.skipped,
@@ -258,6 +266,7 @@ def diagnose(
     modes: bool = True,
     progress: Progress | None = None,
     workers: int | None = None,
+    screen: bool = True,
 ) -> Diagnosis:
     """Rank the candidate effects by the error they remove on held-out data (module docstring).
 
@@ -278,6 +287,9 @@ def diagnose(
     workers
         Processes that fit candidates side by side (one BLAS thread each); default: the CPU count, at
         most 2. The results do not depend on it.
+    screen
+        Scan every candidate first and fit fully only those that can win (``flexsim.judge.fit.can_win``);
+        False fits every candidate fully (the reference the screen is tested against).
     """
     wall0 = _time.perf_counter()
     say = progress or (lambda text: None)
@@ -288,13 +300,14 @@ def diagnose(
         workers = min(2, os.cpu_count() or 1)
     pool = _start_pool(workers) if workers > 1 else None
     try:
-        return _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0)
+        return _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0, screen)
     finally:
         if pool is not None:
             pool.close()
 
 
-def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0) -> Diagnosis:
+def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0,
+              screen: bool = True) -> Diagnosis:
     where = spec.path or spec.name
 
     def build_spec(n: int) -> Model:
@@ -310,7 +323,7 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         elements = int(model0.info.get("elements", spec.elements))
         sigma, _ = channel_scales(measurement, outputs, rep0.channels)
         nominal = compare(model0, measurement, rep0, conv0, spec.name, spec.path or "", modes=modes,
-                          replay_modes=False)
+                          replay_modes=False, progress=say)
         say(f"nominal: {nominal.verdict()}")
 
         Y = np.column_stack([measurement.channels[n].values for n in outputs])
@@ -329,7 +342,9 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         job = Job(spec=spec, measurement=measurement, outputs=list(outputs), sigma=dict(sigma), split=split,
                    stops=stops, elements=elements, heldout0=heldout0, full0=full0)
         problem = job.problem()
-        fits = _fit_all(job, problem, cands, model0, pool, say)
+        token = uuid.uuid4().hex
+        runner = _Runner(job, problem, model0, pool, token, say)
+        fits = _fit_all(job, problem, cands, model0, pool, say, screen=screen, token=token)
 
         fits.sort(key=lambda f: (bool(f.failure), f.score))
         matched = bool(np.all(full0 <= NOISE_MATCH))
@@ -341,17 +356,16 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         else:
             verdict = "unexplained"
 
-        # final fits on the whole record for the best candidates
-        for fit in fits[:REFIT]:
-            if fit.failure or (best is not None and fit.score > 3.0 * best.score):
+        # final fits on the whole record for the best candidates (side by side)
+        refits = [fit for fit in fits[:REFIT]
+                  if not fit.failure and not (best is not None and fit.score > 3.0 * best.score)]
+        if refits:
+            say(f"refitting {', '.join(f.candidate.label for f in refits)} on the whole record")
+        for fit, out in zip(refits, runner("refit", [([f.candidate], dict(f.parameters)) for f in refits])):
+            if "failure" in out:
+                say(f"  refit of {fit.candidate.label} failed ({out['failure']}); keeping the fit-segment values")
                 continue
-            say(f"refitting {fit.candidate.label} on the whole record")
-            try:
-                values, unc, at_bound, R = fit_parameters(problem, fit.candidate, model0, [None], start=fit.parameters,
-                                                scan=False)
-            except (FitFailure, PluginError, FlexsimError) as exc:
-                say(f"  refit failed ({exc}); keeping the fit-segment values")
-                continue
+            values, unc, at_bound, R = out["values"], out["uncertainty"], out["at_bound"], out["R"]
             fit.parameters, fit.uncertainty, fit.at_bound, fit.refit = values, unc, at_bound, True
             fit.full = {c: (rms(R[:, j] * S[j]) / (rms(Y[:, j]) or 1.0), float(rms(R[:, j])))
                         for j, c in enumerate(outputs)}
@@ -361,7 +375,7 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         # several effects at once: forward selection with backward checks (flexsim.judge.combine)
         selection = None
         if not matched and best is not None:
-            selection = select(job, problem, model0, fits, say)
+            selection = select(job, problem, model0, fits, say, run=runner)
             verdict = selection.fits[0].candidate.name if selection.removed >= EXPLAINED else "unexplained"
         final = None
         if selection is not None:
@@ -377,7 +391,7 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
                                                    outputs, tolerance=tolerance, max_elements=max_elements,
                                                    refine=refine, progress=say)
             final = compare(model1, measurement, rep1, conv1, f"{spec.name} + {label}",
-                            "", modes=modes and verdict != "unexplained", replay_modes=False)
+                            "", modes=modes and verdict != "unexplained", replay_modes=False, progress=say)
             for f in chosen:
                 f.full = {c: (final.channels[c].error, final.channels[c].error_noise) for c in outputs}
             far = [c for c in outputs if final.channels[c].error_noise > LEFT]
@@ -414,14 +428,67 @@ def _worker_init(user_files: list[str]) -> None:
         load_user_effects(path)
 
 
-def _worker_fit(token: str, job: Job, name: str, options: dict) -> dict:
+def _worker_fit(token: str, job: Job, name: str, options: dict, stage: str = "fit", screened: dict | None = None
+                ) -> dict:
     if _WORKER.get("token") != token:
         problem = job.problem()
         _WORKER.update(token=token, problem=problem, model0=problem.base_build([]))
     cls = get_effect(name)
     effect = cls()
     cand = Candidate(effect, dict(options), effect.key(options), effect.label(options))
-    return fit_one(job, _WORKER["problem"], _WORKER["model0"], cand)
+    return _STAGES[stage](job, _WORKER["problem"], _WORKER["model0"], cand, *(() if screened is None else (screened,)))
+
+
+#: the stages of a candidate's fit: the scan, then the fit from it or the judgement at the scan point
+_STAGES = {"screen": screen_one, "fit": fit_one, "stop": stop_one}
+
+
+def _candidate(name: str, options: dict) -> Candidate:
+    effect = get_effect(name)()
+    return Candidate(effect, dict(options), effect.key(options), effect.label(options))
+
+
+def _refit(job: Job, problem: Problem, model0: Model, members: list, start: dict) -> dict:
+    """A single candidate fitted on the whole record from ``start`` (step 6); plain data."""
+    try:
+        values, unc, at_bound, R = fit_parameters(problem, members[0], model0, [None], start=start, scan=False)
+    except (FitFailure, PluginError, FlexsimError) as exc:
+        return {"failure": str(exc)}
+    return {"values": values, "uncertainty": unc, "at_bound": at_bound, "R": R}
+
+
+def _worker_task(token: str, job: Job, kind: str, members: list[tuple[str, dict]], payload) -> object:
+    """A task of the search (``flexsim.judge.combine.TASKS``) or a refit, in a worker process."""
+    if _WORKER.get("token") != token:
+        problem = job.problem()
+        _WORKER.update(token=token, problem=problem, model0=problem.base_build([]))
+    cands = [_candidate(name, options) for name, options in members]
+    fn = _refit if kind == "refit" else TASKS[kind]
+    return fn(job, _WORKER["problem"], _WORKER["model0"], cands, payload)
+
+
+class _Runner:
+    """Tasks on the candidates' worker processes when there are any (else here); results in order."""
+
+    def __init__(self, job: Job, problem: Problem, model0: Model, pool, token: str, say: Progress):
+        self.job, self.problem, self.model0, self.pool, self.token, self.say = job, problem, model0, pool, token, say
+
+    def __call__(self, kind: str, items: list) -> list:
+        results: dict[int, object] = {}
+        if self.pool is not None and len(items) > 1:
+            try:
+                args = [(self.token, self.job, kind, [(m.name, dict(m.options)) for m in members], payload)
+                        for members, payload in items]
+                for batch in self.pool.batches(_worker_task, args):
+                    results.update(batch)
+            except Exception as exc:  # a worker died or the task could not be sent: the rest here
+                self.say(f"worker processes failed ({type(exc).__name__}: {exc}); continuing in this process")
+                self.pool = None
+        fn = _refit if kind == "refit" else TASKS[kind]
+        for i, (members, payload) in enumerate(items):
+            if i not in results:
+                results[i] = fn(self.job, self.problem, self.model0, list(members), payload)
+        return [results[i] for i in range(len(items))]
 
 
 def _start_pool(workers: int) -> Pool | None:
@@ -440,7 +507,7 @@ def _start_pool(workers: int) -> Pool | None:
 def _apply_result(cand: Candidate, result: dict) -> CandidateFit:
     fit = CandidateFit(cand)
     for key in ("parameters", "uncertainty", "at_bound", "removed", "heldout", "score", "full", "evaluations",
-                "seconds", "failure"):
+                "seconds", "failure", "stopped"):
         if key in result:
             setattr(fit, key, result[key])
     return fit
@@ -457,33 +524,66 @@ def _nonlinear_first(cands: list[Candidate], model0: Model, problem: Problem) ->
     return sorted(cands, key=lambda c: not slow(c))
 
 
-def _fit_all(job: Job, problem: Problem, cands: list[Candidate], model0: Model, pool, say: Progress
-             ) -> list[CandidateFit]:
-    """Fit every candidate, in the worker processes of ``pool`` (one BLAS thread each) or in this one."""
+def _fit_all(job: Job, problem: Problem, cands: list[Candidate], model0: Model, pool, say: Progress,
+             screen: bool = True, token: str | None = None) -> list[CandidateFit]:
+    """Fit every candidate, in the worker processes of ``pool`` (one BLAS thread each) or in this one.
+
+    With ``screen``, in two rounds: every candidate's scan on the first window (``flexsim.judge.fit.screen_one``),
+    then the fit from it for those that can win (``can_win``) and, for the others, the judgement at the best
+    scan point (``stop_one``). The candidates fitted fully get the same values as without the screen.
+    """
     nominal = float(np.sqrt(np.mean(job.heldout0**2)))
     order = _nonlinear_first(cands, model0, problem)
     results: dict[str, dict] = {}
+    token = token or uuid.uuid4().hex
+    use_pool = [pool is not None and len(cands) > 1]
+
+    def run(tasks: list[tuple[Candidate, str, dict | None]]) -> dict[str, dict]:
+        done: dict[str, dict] = {}
+        if use_pool[0]:
+            try:
+                for batch in pool.batches(_worker_fit, [(token, job, c.name, c.options, stage, sc)
+                                                        for c, stage, sc in tasks]):
+                    for i, result in batch:
+                        done[tasks[i][0].key] = result
+                        if tasks[i][1] != "screen":
+                            report(tasks[i][0], result)
+            except Exception as exc:  # a worker died or the job could not be sent: fit the rest here
+                say(f"worker processes failed ({type(exc).__name__}: {exc}); fitting the rest in this process")
+                use_pool[0] = False
+        for cand, stage, sc in tasks:
+            if cand.key not in done:
+                done[cand.key] = _STAGES[stage](job, problem, model0, cand, *(() if sc is None else (sc,)))
+                if stage != "screen":
+                    report(cand, done[cand.key])
+        return done
 
     def report(cand: Candidate, result: dict) -> None:
+        results[cand.key] = result
         i = len(results)
         if "failure" in result:
             say(f"[{i}/{len(cands)}] {cand.label}: could not be fitted ({result['failure']})")
         else:
             shown = ", ".join(f"{n} = {v:.4g}" for n, v in result["parameters"].items())
+            how = "stopped after the scan (it cannot win), " if result.get("stopped") else ""
             say(f"[{i}/{len(cands)}] {cand.label}: {shown}; held-out error {result['score']:.3g} x noise "
-                f"(nominal {nominal:.3g}), {result['evaluations']} replays, {result['seconds']:.1f} s")
+                f"(nominal {nominal:.3g}), {how}{result['evaluations']} replays, {result['seconds']:.1f} s")
 
-    if pool is not None and len(cands) > 1:
-        token = uuid.uuid4().hex
-        try:
-            for batch in pool.batches(_worker_fit, [(token, job, c.name, c.options) for c in order]):
-                for i, result in batch:
-                    results[order[i].key] = result
-                    report(order[i], result)
-        except Exception as exc:  # a worker died or the job could not be sent: fit the rest here
-            say(f"worker processes failed ({type(exc).__name__}: {exc}); fitting the rest in this process")
-    for cand in order:
-        if cand.key not in results:
-            results[cand.key] = fit_one(job, problem, model0, cand)
-            report(cand, results[cand.key])
+    if not screen:
+        run([(c, "fit", None) for c in order])
+    else:
+        say(f"scanning {len(cands)} candidates on the first {job.stops[0]} samples")
+        screened = run([(c, "screen", None) for c in order])
+        costs = [sc["cost"] for sc in screened.values() if "failure" not in sc]
+        best = min(costs) if costs else math.inf
+        tasks = []
+        for c in order:
+            sc = screened[c.key]
+            if "failure" in sc:
+                report(c, sc)
+            else:
+                tasks.append((c, "fit" if can_win(sc, best) else "stop", sc))
+        stopped = sum(stage == "stop" for _, stage, _ in tasks)
+        say(f"fitting {len(tasks) - stopped} candidates that can win; {stopped} stopped after the scan")
+        run(tasks)
     return [_apply_result(c, results[c.key]) for c in cands]
