@@ -47,6 +47,48 @@ def _save(fig: Figure, path: Path) -> str:
     return path.name
 
 
+#: figures of the report being written: (path, builder, arguments), drawn by :func:`_draw_pending`
+_PENDING: list[tuple[Path, object, tuple]] = []
+
+
+def _defer(path: Path, builder, *args) -> str:
+    """Queue a figure ``builder(*args)`` for ``path``; return its file name (what the markdown links)."""
+    _PENDING.append((Path(path), builder, args))
+    return Path(path).name
+
+
+def _draw_one(index: int) -> None:
+    path, builder, args = _PENDING[index]
+    _save(builder(*args), path)
+
+
+def _draw_pending(workers: int | None = None) -> None:
+    """Draw the queued figures, in forked processes side by side where the platform forks (Linux).
+
+    Drawing is most of a report's cost (about 0.3 s per figure, 1 s for the frequency responses, 16-21 figures
+    in a diagnose report); the figures are independent, so they are drawn by ``workers`` processes (default: the
+    cores this process may use, at most 4), each inheriting the queued data by the fork. One process draws them
+    where fork is not available, or for a handful of figures.
+    """
+    import multiprocessing
+
+    from flexsim.pool import blas_threads, default_jobs
+
+    jobs = list(range(len(_PENDING)))
+    workers = min(4, default_jobs()) if workers is None else int(workers)
+    try:
+        if workers > 1 and len(jobs) > 3 and "fork" in multiprocessing.get_all_start_methods():
+            with blas_threads(1), multiprocessing.get_context("fork").Pool(min(workers, len(jobs))) as pool:
+                # longest first (the frequency responses), then the rest as workers free up
+                order = sorted(jobs, key=lambda i: _PENDING[i][1] is not frf_figure)
+                pool.map(_draw_one, order, chunksize=1)
+        else:
+            for i in jobs:
+                _draw_one(i)
+    finally:
+        _PENDING.clear()
+
+
 def _json_default(obj):
     if isinstance(obj, np.ndarray):
         return obj.tolist()
@@ -144,7 +186,10 @@ def frf_figure(comparison, measurement) -> Figure:
     """Frequency responses of data and model, one panel per output channel."""
     names = list(comparison.channels)
     # per output: magnitude [output unit / input unit] above its phase [deg]
-    fig = Figure(figsize=(8.5, 4.2 * len(names) + 0.6), layout="constrained")
+    height = 4.2 * len(names) + 0.6
+    fig = Figure(figsize=(8.5, height))
+    # fixed margins (in inches, so any number of panels fits): a constrained layout costs ~1 s a figure
+    fig.subplots_adjust(left=1.25 / 8.5, right=0.97, top=1 - 0.45 / height, bottom=0.55 / height, hspace=0.12)
     axes = np.atleast_1d(fig.subplots(2 * len(names), 1, sharex=True))
     inputs = [n for n, c in measurement.channels.items() if c.role == "input"]
     u = measurement.channels[inputs[0]].values if inputs else None
@@ -360,12 +405,12 @@ def write_compare_figures(comparison, measurement, directory: Path) -> dict[str,
     figures = {}
     for name, ch in comparison.channels.items():
         figures[name] = {
-            "overlay": _save(overlay_figure(comparison.time, ch), directory / f"overlay_{name}.png"),
-            "spectrum": _save(spectrum_figure(ch, fs), directory / f"spectrum_{name}.png"),
+            "overlay": _defer(directory / f"overlay_{name}.png", overlay_figure, comparison.time, ch),
+            "spectrum": _defer(directory / f"spectrum_{name}.png", spectrum_figure, ch, fs),
         }
-    _save(frf_figure(comparison, measurement), directory / "frf.png")
+    _defer(directory / "frf.png", frf_figure, comparison, measurement)
     if comparison.modes:
-        _save(modes_figure(comparison.modes), directory / "modes.png")
+        _defer(directory / "modes.png", modes_figure, comparison.modes)
     return figures
 
 
@@ -376,7 +421,8 @@ def write_compare_report(comparison, measurement, directory: str | os.PathLike, 
     directory.mkdir(parents=True, exist_ok=True)
     figures = write_compare_figures(comparison, measurement, directory)
     if entries:
-        _save(history_figure(entries), directory / "history.png")
+        _defer(directory / "history.png", history_figure, entries)
+    _draw_pending()
     write_json(comparison.to_dict(), directory / "comparison.json")
     path = directory / "summary.md"
     path.write_text(compare_markdown(comparison, figures, entries, archive), encoding="utf-8")
@@ -466,15 +512,16 @@ def write_diagnose_report(diagnosis, measurement, directory: str | os.PathLike, 
     """Write a diagnose report directory; return the path of ``summary.md``."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    _save(ranking_figure(diagnosis), directory / "ranking.png")
+    _defer(directory / "ranking.png", ranking_figure, diagnosis)
     write_compare_figures(diagnosis.nominal, measurement, directory / "nominal")
     if diagnosis.final is not None and diagnosis.winner is not None:
         write_compare_figures(diagnosis.final, measurement, directory / "applied")
         for name, ch in diagnosis.final.channels.items():
-            _save(winner_figure(diagnosis.nominal.channels[name], ch, diagnosis.final.time,
-                                diagnosis.winner.candidate.label, diagnosis.split_time), directory / f"winner_{name}.png")
+            _defer(directory / f"winner_{name}.png", winner_figure, diagnosis.nominal.channels[name], ch,
+                   diagnosis.final.time, diagnosis.winner.candidate.label, diagnosis.split_time)
     if entries:
-        _save(history_figure(entries), directory / "history.png")
+        _defer(directory / "history.png", history_figure, entries)
+    _draw_pending()
     data = diagnosis.to_dict()
     data["details"]["nominal_comparison"] = diagnosis.nominal.to_dict()
     if diagnosis.final is not None:
