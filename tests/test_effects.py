@@ -32,6 +32,18 @@ DECLARATIONS = {
     "parameter:link.mass_per_length": {"value": 0.45},
 }
 
+#: a valid declaration of every built-in that applies to the two-link arm only (values inside the bounds)
+TWO_LINK_DECLARATIONS = {
+    "gravity": {"g": 2.0},
+    "joint_viscous_friction": {"b": 0.01, "joint": "2"},
+    "joint_coulomb_friction": {"torque": 0.02, "joint": "all"},
+    "joint_compliance": {"k": 50.0, "joint": "1"},
+    **{f"parameter:{name}": {"value": value} for name, value in (
+        ("tip1.mass", 1.1), ("tip2.mass", 0.9), ("tip1.inertia", 1.2e-3), ("tip2.inertia", 0.8e-3),
+        ("rotor1.inertia", 1.1e-3), ("rotor2.inertia", 0.9e-3), ("rotor2.mass", 0.05), ("link1.mass", 0.11),
+        ("link2.mass", 0.09), ("link1.EI", 1.1), ("link2.EI", 0.9))},
+}
+
 
 @pytest.fixture
 def arm() -> Model:
@@ -55,7 +67,7 @@ def registry():
 
 
 def test_builtins_registered():
-    assert set(DECLARATIONS) == {cls.name for cls in BUILTIN} <= set(EFFECTS)
+    assert set(DECLARATIONS) | set(TWO_LINK_DECLARATIONS) == {cls.name for cls in BUILTIN} <= set(EFFECTS)
 
 
 @pytest.mark.parametrize("name", sorted(DECLARATIONS), ids=sorted(DECLARATIONS))
@@ -287,3 +299,90 @@ def test_user_effect_file_errors(tmp_path, registry):
                    "class K(KelvinVoigtDamping):\n    pass\nregister_effect(K)\n")
     with pytest.raises(PluginError, match=r"dup\.py: effect name 'kelvin_voigt_damping' is registered twice"):
         load_user_effects(dup)
+
+
+# --------------------------------------------------------------------------- the two-link arm
+
+
+@pytest.fixture
+def nonlinear_two_link():
+    from flexsim.model.flexible.description import NonlinearTwoLink
+
+    return NonlinearTwoLink(dict(modelfile.load(REPO / "models" / "damaren1998.toml").params))
+
+
+TWO_LINK_FIELDS = {  # effect declaration -> (field of NonlinearTwoLink, value it sets)
+    "gravity": ("gravity", 2.0),
+    "joint_viscous_friction": ("joint_viscous", (0.0, 0.01)),
+    "joint_coulomb_friction": ("joint_coulomb", (0.02, 0.02)),
+    "joint_compliance": ("joint_stiffness", (50.0, np.inf)),
+    "kelvin_voigt_damping": ("kelvin_voigt", (2.5e-3, 2.5e-3)),
+    "actuator_lag": ("actuator_lag", (2e-3, 2e-3)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(TWO_LINK_DECLARATIONS) + ["kelvin_voigt_damping", "actuator_lag", "sensor_gain"])
+def test_two_link_effect_contract(nonlinear_two_link, name):
+    """Every two-link effect on the nonlinear model: documented bounds holding the default, apply returns a new
+    NonlinearTwoLink with its one field set and the rest as they were, info records it."""
+    from dataclasses import fields
+
+    model0 = nonlinear_two_link
+    declaration = {**DECLARATIONS, **TWO_LINK_DECLARATIONS}[name]
+    declaration = {"kelvin_voigt_damping": {"c": 2.5e-3, "link": "all"},
+                   "actuator_lag": {"time_constant": 2e-3, "input": "all"},
+                   "sensor_gain": {"gain": 1.1, "channel": "tip_x"}}.get(name, declaration)
+    effect = get_effect(name)()
+    assert "two_link" in effect.arms and effect.candidate_options(model0, ["tip_x"])
+    for p in effect.parameters:
+        lo, hi = effect.bounds(model0)[p.name]
+        assert 0 < lo <= effect.defaults(model0)[p.name] <= hi
+    model = apply_effects(model0, [{"name": name, **declaration}], where="test")
+    assert type(model) is type(model0) and [e["name"] for e in model.info["effects"]] == [name]
+    if name.startswith("parameter:"):
+        changed = {"params"}
+        assert model.params[name.split(":", 1)[1]] == declaration["value"]
+    elif name == "sensor_gain":
+        changed = {"sensor_gain"}
+        assert model.sensor_gain == {"tip_x": 1.1}
+    else:
+        field, value = TWO_LINK_FIELDS[name]
+        changed = {field} | ({"coulomb_smoothing"} if name == "joint_coulomb_friction" else set())
+        assert getattr(model, field) == value
+    for f in fields(model0):
+        if f.name not in changed | {"info"}:
+            assert getattr(model, f.name) == getattr(model0, f.name), f.name
+
+
+def test_two_link_joint_variants_are_separate_candidates(nonlinear_two_link):
+    """Per joint and every joint alike: three candidates with three keys; the same joint twice is refused."""
+    for name in ("joint_viscous_friction", "joint_coulomb_friction", "joint_compliance", "kelvin_voigt_damping",
+                 "actuator_lag"):
+        effect = get_effect(name)()
+        options = [effect.option_values(o) for o in effect.candidate_options(nonlinear_two_link, [])]
+        assert len(options) == 3 and len({effect.key(o) for o in options}) == 3, name
+        assert len({effect.label(o) for o in options}) == 3, name
+    model = apply_effects(nonlinear_two_link, [{"name": "joint_viscous_friction", "b": 0.01, "joint": "1"}])
+    with pytest.raises(ModelFileError, match="joint 1 already has it"):
+        apply_effects(model, [{"name": "joint_viscous_friction", "b": 0.02, "joint": "all"}])
+    with pytest.raises(ModelFileError, match=r"effects\[0\]\.joint: must be one of"):
+        apply_effects(nonlinear_two_link, [{"name": "joint_compliance", "k": 10.0, "joint": "3"}])
+    k_lo, k_hi = get_effect("joint_compliance")().bounds(nonlinear_two_link)["k"]
+    assert k_lo < 1.0 / 0.5 < k_hi  # EI/ℓ of the Damaren links lies well inside
+
+
+def test_two_link_linear_model_effects():
+    """The linear two-link model: viscous joint friction is b on θ_n in C; a recalibration keeps the configuration;
+    the nonlinear-only effects say so."""
+    params = dict(modelfile.load(REPO / "models" / "damaren1998.toml").params)
+    linear = ARMS["two_link"].build(params, 4, theta=(0.3, 1.0))
+    model = apply_effects(linear, [{"name": "joint_viscous_friction", "b": 0.05, "joint": "all"}])
+    d = linear.info["theta_dofs"]
+    assert np.allclose(np.diag(np.asarray(model.C))[list(d)], 0.05) and np.count_nonzero(np.asarray(model.C)) == 2
+    rebuilt = apply_effects(linear, [{"name": "parameter:link2.EI", "value": 1.5}])
+    assert rebuilt.info["configuration"] == linear.info["configuration"] and rebuilt.params["link2.EI"] == 1.5
+    for name, decl in (("gravity", {"g": 1.0}), ("joint_compliance", {"k": 10.0}),
+                       ("joint_coulomb_friction", {"torque": 0.01}), ("kelvin_voigt_damping", {"c": 1e-3})):
+        with pytest.raises(ModelFileError, match="needs the nonlinear two-link model"):
+            apply_effects(linear, [{"name": name, **decl}])
+        assert get_effect(name)().candidate_options(linear, []) == []

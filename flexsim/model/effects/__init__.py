@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Iterable
 
 from flexsim.errors import ModelFileError, PluginError, did_you_mean, located
+from flexsim.model.flexible.description import NonlinearTwoLink
 from flexsim.model.form import Model
 from flexsim.registry import Parameter
 from flexsim.model.effects.base import Effect, EffectContext, applied, with_info
@@ -36,8 +37,9 @@ from flexsim.model.effects.hub import CoulombTorque, HubCoulombFriction, HubVisc
 from flexsim.model.effects.contact import ContactCompliance, TipRotaryInertia
 from flexsim.model.effects.actuator import ActuatorLag
 from flexsim.model.effects.sensors import SensorGain
+from flexsim.model.effects.two_link import Gravity, JointCompliance, JointCoulombFriction, JointViscousFriction
 from flexsim.model.effects.recalibration import (ParameterRecalibration, RecalibrateEI, RecalibrateHubInertia,
-                                                 RecalibrateMassPerLength)
+                                                 RecalibrateMassPerLength, TWO_LINK as TWO_LINK_RECALIBRATIONS)
 
 #: the built-in effects, in registry order
 BUILTIN = (
@@ -48,9 +50,14 @@ BUILTIN = (
     TipRotaryInertia,
     ActuatorLag,
     SensorGain,
+    Gravity,
+    JointViscousFriction,
+    JointCoulombFriction,
+    JointCompliance,
     RecalibrateHubInertia,
     RecalibrateEI,
     RecalibrateMassPerLength,
+    *TWO_LINK_RECALIBRATIONS,
 )
 
 
@@ -127,19 +134,21 @@ def resolve_declaration(model: Model, declaration: dict, where: str = "<model>",
     for name_, default in effect.defaults(model).items():
         values.setdefault(name_, default)
     options = effect.option_values(options)
-    required = [o.name for o in effect.options if options.get(o.name) is None]
+    required = [o.name for o in effect.options if o.required and options.get(o.name) is None]
     if required:
         raise ModelFileError(located(where, place, f"effect {cls.name!r} needs options: {', '.join(required)}"))
     return effect, values, options
 
 
-def apply_effects(model: Model, declarations: Iterable[dict], where: str = "<model>") -> Model:
+def apply_effects(model: Model | NonlinearTwoLink, declarations: Iterable[dict], where: str = "<model>"
+                  ) -> Model | NonlinearTwoLink:
     """Add the declared effects to an assembled model.
 
     Parameters
     ----------
     model
-        The arm as assembled (``flexsim.model.arms.<kind>.build``), possibly with effects already.
+        The arm as assembled (``flexsim.model.arms.<kind>.build``), or the nonlinear two-link model
+        (:class:`~flexsim.model.flexible.description.NonlinearTwoLink`), possibly with effects already.
     declarations
         ``[[effects]]`` tables: each a dict with ``name``, its parameters (by
         name or alias) and options, and optionally ``file`` (a user's effect file).
@@ -148,8 +157,8 @@ def apply_effects(model: Model, declarations: Iterable[dict], where: str = "<mod
 
     Returns
     -------
-    Model
-        A new model; ``info["effects"]`` lists what was applied, in order.
+    Model or NonlinearTwoLink
+        A new model of the same kind; ``info["effects"]`` lists what was applied, in order.
 
     Raises
     ------
@@ -176,8 +185,9 @@ def apply_effects(model: Model, declarations: Iterable[dict], where: str = "<mod
             new = effect.apply(model, {**values, **options}, context)
         except (PluginError, ModelFileError) as exc:
             raise ModelFileError(located(where, f"effects[{i}]", str(exc))) from None
-        if not isinstance(new, Model):
-            raise PluginError(f"effect {effect.name!r}: apply() must return a Model; got {type(new).__name__}")
+        kind = NonlinearTwoLink if isinstance(model, NonlinearTwoLink) else Model
+        if not isinstance(new, kind):
+            raise PluginError(f"effect {effect.name!r}: apply() must return a {kind.__name__}; got {type(new).__name__}")
         entry = {"name": effect.name, "key": key, "stage": stage, "parameters": dict(values), "options": dict(options)}
         model = with_info(new, effects=applied(new) + [entry])
     return model
@@ -194,4 +204,5 @@ __all__ = [
     "resolve_declaration", "ActuatorLag", "ContactCompliance", "CoulombTorque", "HubCoulombFriction",
     "HubViscousFriction", "KelvinVoigtDamping", "ParameterRecalibration", "RecalibrateEI",
     "RecalibrateHubInertia", "RecalibrateMassPerLength", "SensorGain", "TipRotaryInertia",
+    "Gravity", "JointViscousFriction", "JointCoulombFriction", "JointCompliance", "TWO_LINK_RECALIBRATIONS",
 ]

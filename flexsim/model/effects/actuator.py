@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 
 from flexsim.errors import PluginError
+from flexsim.model.flexible.description import NonlinearTwoLink
 from flexsim.model.form import Channel, Model
 from flexsim.registry import Parameter
 from flexsim.model.effects.registry import register_effect
@@ -25,6 +26,13 @@ class ActuatorLag(Effect):
     ``hub_torque_applied`` reads τ_a. Channels that read the input r directly
     keep reading the command. Initial state: τ_a = 0 at rest, τ_a = τ at
     equilibrium.
+
+    Two-link arm: ``input`` is ``joint_torque_1``, ``joint_torque_2`` or
+    ``"all"`` (every input alike, one T). On the nonlinear model the lag is
+    exact: the lag of the piecewise-linear command has a closed form between
+    samples, evaluated at the integrator's stage times
+    (:func:`flexsim.simulate.two_link_nonlinear.lagged_inputs`); there τ_a = τ
+    at t = 0 (the drive settled on its first command).
     """
 
     name = "actuator_lag"
@@ -33,7 +41,8 @@ class ActuatorLag(Effect):
         Parameter("time_constant", "s", "time constant T of T τ_a' + τ_a = τ", 1e-3, bounds=(1e-6, 1.0),
                   aliases=("T", "tau")),
     )
-    options = (Parameter("input", "", "the commanded input that lags", "hub_torque", kind="text"),)
+    options = (Parameter("input", "", "the commanded input that lags (\"all\": every input alike, one T)",
+                         "hub_torque", kind="text"),)
     arms = ("constrained_single_link", "two_link")
     stage = 2
     signature = "response delayed and attenuated more the higher the frequency (phase lag ωT), statics unchanged"
@@ -43,14 +52,32 @@ class ActuatorLag(Effect):
 
     def label(self, options: dict) -> str:
         name = self.option_values(options)["input"]
+        if name == "all":
+            return "actuator_lag on every input (one T)"
         return self.name if name == "hub_torque" else f"actuator_lag on {name}"
 
     def candidate_options(self, model: Model, outputs: list[str]) -> list[dict]:
-        return [{"input": name} for name in model.inputs]
+        names = [{"input": name} for name in model.inputs]
+        return names + [{"input": "all"}] if len(names) > 1 else names
 
     def apply(self, model: Model, values: dict, context: EffectContext) -> Model:
         T = float(values["time_constant"])
         name = values.get("input", "hub_torque")
+        if isinstance(model, NonlinearTwoLink):
+            if name != "all" and name not in model.inputs:
+                raise PluginError(f"{context.where}: actuator_lag input {name!r} is not an input of the model; "
+                                  f"inputs: {list(model.inputs)} or 'all'")
+            lag = list(model.actuator_lag)
+            for j in (range(len(lag)) if name == "all" else (model.inputs.index(name),)):
+                if lag[j]:
+                    raise PluginError(f"{context.where}: actuator_lag: {model.inputs[j]} already lags "
+                                      f"(T = {lag[j]:g} s); declare it per input or for all inputs, once")
+                lag[j] = T
+            return replace(model, actuator_lag=tuple(lag))
+        if name == "all":
+            for each in model.inputs:
+                model = self.apply(model, {**values, "input": each}, context)
+            return model
         if name not in model.inputs:
             raise PluginError(f"{context.where}: actuator_lag input {name!r} is not an input of the model; "
                               f"inputs: {list(model.inputs)}")

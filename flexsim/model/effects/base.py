@@ -44,7 +44,11 @@ class EffectContext:
     where: str = "<model>"
 
     def rebuild(self, model: Model, params: dict[str, float]) -> Model:
-        """The arm of ``model`` assembled again with ``params`` on the same mesh (no effects)."""
+        """The arm of ``model`` assembled again with ``params`` on the same mesh (no effects); the linear
+        two-link arm at the same configuration and basis."""
+        if model.arm == "two_link":
+            return ARMS[model.arm].build(dict(params), int(model.info["elements"]), model.info["configuration"],
+                                         model.info.get("basis", "hermite"))
         return ARMS[model.arm].build(dict(params), int(model.info["elements"]))
 
 

@@ -6,6 +6,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from flexsim.errors import PluginError
+from flexsim.model.flexible.description import NonlinearTwoLink
 from flexsim.model.form import Channel, Model
 from flexsim.registry import Parameter
 from flexsim.model.effects.registry import register_effect
@@ -30,6 +32,12 @@ class KelvinVoigtDamping(Effect):
     moment (row θ of M_link a + K q + c K v), and the ``root_moment`` channel
     reads that state: exact, with no differentiation of shape functions
     (shared/data/README.md, "root_moment ... lags it").
+
+    Two-link arm (nonlinear model only): the option ``link`` puts the damping on
+    link 1, link 2 or both alike (``"all"``, one c; the default); the damping
+    matrix is blockdiag(0, c_1 K_ee1, c_2 K_ee2) and ``root_moment_n`` reads the
+    elastic part EI κ(0), the clamp's reaction minus c_n EI κ'(0)
+    (``flexsim.model.flexible.arm``).
     """
 
     name = "kelvin_voigt_damping"
@@ -38,11 +46,49 @@ class KelvinVoigtDamping(Effect):
         Parameter("c", "s", "retardation time c of EI (w_xxxx + c w_xxxxt); modal damping ratio ζ_n = c ω_n / 2",
                   1e-3, bounds=(1e-7, 0.1), aliases=("coefficient",)),
     )
+    options = (Parameter("link", "", "two-link arm: the link that is damped, \"1\", \"2\" or \"all\" (both alike, "
+                         "one c; the default); the single link: not given", None, kind="text",
+                         choices=("1", "2", "all")),)
+    arms = ("constrained_single_link", "two_link")
     stage = 1
     signature = "damping that grows in proportion to frequency (ζ_n = c ω_n / 2): resonant peaks too high, more so at high frequency"
 
+    def option_values(self, options: dict) -> dict:
+        out = super().option_values(options)
+        if out.get("link") is None:
+            out.pop("link")  # the single link has one; the two-link arm's default is both alike
+        return out
+
+    def key(self, options: dict) -> str:
+        link = options.get("link", "all")
+        return self.name if link == "all" else f"{self.name}[link {link}]"
+
+    def label(self, options: dict) -> str:
+        link = options.get("link")
+        return self.name if link is None else f"{self.name} of {'both links (one c)' if link == 'all' else 'link ' + link}"
+
+    def candidate_options(self, model, outputs: list[str]) -> list[dict]:
+        if model.arm != "two_link":
+            return [{}]
+        return [{"link": link} for link in ("1", "2", "all")] if isinstance(model, NonlinearTwoLink) else []
+
     def apply(self, model: Model, values: dict, context: EffectContext) -> Model:
         c = float(values["c"])
+        link = values.get("link") or "all"
+        if isinstance(model, NonlinearTwoLink):
+            old = list(model.kelvin_voigt)
+            for i in ((0, 1) if link == "all" else (int(link) - 1,)):
+                if old[i]:
+                    raise PluginError(f"{self.name}: link {i + 1} is already damped (c = {old[i]:g} s); declare it "
+                                      f"for link 1, link 2 or both links, once")
+                old[i] = c
+            return replace(model, kelvin_voigt=tuple(old))
+        if model.arm == "two_link":
+            raise PluginError(f"{self.name} on the two-link arm needs the nonlinear two-link model (flexsim.model."
+                              f"flexible.description.NonlinearTwoLink, replayed by simulate_model): the linear "
+                              f"model's root moments would need the elastic part of each link's root moment")
+        if link != "all":
+            raise PluginError(f"{self.name}: option link = {link!r} is for the two-link arm; the single link has one")
         K_beam = dense(model.info["beam_stiffness"])
         theta = int(model.info["theta_dof"])
         C = dense(model.C) + c * K_beam

@@ -22,7 +22,7 @@ def effect_markdown(cls: type) -> str:
     for p in effect.parameters:
         if p.bounds is None:
             lo, hi = getattr(cls, "relative_bounds", (None, None))
-            bounds = f"{lo:g} – {hi:g} × nominal" if lo else "computed"
+            bounds = f"{lo:g} – {hi:g} × {getattr(cls, 'bounds_scale', 'nominal')}" if lo else "computed"
         else:
             bounds = f"{p.bounds[0]:g} – {p.bounds[1]:g}"
         alias = f" (also `{'`, `'.join(p.aliases)}`)" if p.aliases else ""

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from flexsim.errors import PluginError
+from flexsim.model.flexible.description import NonlinearTwoLink
 from flexsim.model.form import Model
 from flexsim.registry import Parameter
 from flexsim.model.effects.registry import register_effect
@@ -17,7 +18,8 @@ class SensorGain(Effect):
 
     Every row of the channel's output equation is multiplied by the gain; the
     arm is unchanged. Applied after every other effect (stage 3), so it scales
-    what the sensor sees, whatever the model of the arm.
+    what the sensor sees, whatever the model of the arm. On the nonlinear
+    two-link model it is the channel's entry of ``sensor_gain``.
     """
 
     name = "sensor_gain"
@@ -43,6 +45,8 @@ class SensorGain(Effect):
             raise PluginError(f"{context.where}: sensor_gain channel {name!r} is not a channel of the model; "
                               f"channels: {sorted(model.channels)}")
         g = float(values["gain"])
+        if isinstance(model, NonlinearTwoLink):
+            return replace(model, sensor_gain={**model.sensor_gain, name: g})
         ch = model.channels[name]
         scaled = {key: (None if getattr(ch, key) is None else g * getattr(ch, key)) for key in ("q", "v", "a", "mu", "z", "r")}
         return model.with_channel(replace(ch, **scaled))
