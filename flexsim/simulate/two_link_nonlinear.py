@@ -37,9 +37,12 @@ Torques = Callable[[float], np.ndarray] | tuple[np.ndarray, np.ndarray]
 INPUTS = ("joint_torque_1", "joint_torque_2")
 
 
-def _input_function(torques: Torques, t_end: float, dt: float):
-    """u(t) of shape (k, 2) for t shape (k,), and the sample interval (None for a callable)."""
+def _input_function(torques: Torques, t_end: float, dt: float, lag=(0.0, 0.0)):
+    """u(t) of shape (k, 2) for t shape (k,), and the sample interval (None for a callable); with ``lag``
+    the applied torques after the actuators' first-order lag (:func:`lagged_inputs`)."""
     if callable(torques):
+        if any(lag):
+            raise ValueError("an actuator lag needs the torques as samples (time, values), not a callable")
         def u(t):
             t = np.atleast_1d(np.asarray(t, dtype=float))
             return np.array([np.asarray(torques(float(ti)), dtype=float).reshape(2) for ti in t])
@@ -58,6 +61,8 @@ def _input_function(torques: Torques, t_end: float, dt: float):
         raise ValueError(f"the step dt = {dt:g} s must divide the sample intervals of the torques, so that each "
                          "step sees one straight line of the first-order hold")
 
+    if any(lag):
+        return lagged_inputs(time, values, lag), float(np.min(np.diff(time)))
     slopes = np.vstack([np.diff(values, axis=0) / np.diff(time)[:, None], np.zeros((1, 2))])
     last = time.size - 1
 
@@ -70,10 +75,50 @@ def _input_function(torques: Torques, t_end: float, dt: float):
     return u, float(np.min(np.diff(time)))
 
 
+def lagged_inputs(time: np.ndarray, values: np.ndarray, lag) -> Callable[[np.ndarray], np.ndarray]:
+    """u(t), shape (k, m) for t shape (k,): the samples ``values`` (n, m), held linearly, after first-order lags.
+
+    Each column j obeys T_j τ_a' + τ_a = τ(t) (T_j = ``lag[j]`` [s], 0: no lag) with τ_a(0) = τ(0) (the drive
+    settled on its first command). On a sample interval the command is a straight line τ_k + s_k (t − t_k),
+    so the lag is exact in closed form (the particular solution τ − T s and the homogeneous e^{−(t−t_k)/T}):
+
+        τ_a(t) = τ(t) − T s_k + (τ_a(t_k) − τ_k + T s_k) e^{−(t − t_k)/T},
+
+    from the values τ_a(t_k) at the samples by the same formula, sample to sample. After the last
+    sample the command is held. Evaluated at any times (the integrator's stage times), vectorized.
+    """
+    time = np.asarray(time, dtype=float)
+    values = np.asarray(values, dtype=float)
+    T = np.broadcast_to(np.asarray(lag, dtype=float), (values.shape[1],)).copy()
+    dT = np.diff(time)
+    slopes = np.vstack([np.diff(values, axis=0) / dT[:, None], np.zeros((1, values.shape[1]))])
+    lagged = T > 0
+    Tl = np.where(lagged, T, 1.0)
+    decay = np.where(lagged, np.exp(-dT[:, None] / Tl), 0.0)  # (n − 1, m)
+    # d_k = τ_a(t_k) − τ_k + T s_k, the amplitude of the homogeneous part on interval k
+    d = np.zeros_like(values)
+    d[0] = T * slopes[0]
+    for k in range(time.size - 1):
+        d[k + 1] = d[k] * decay[k] + T * (slopes[k + 1] - slopes[k])
+    last = time.size - 1
+
+    def u(t):
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        i = np.clip(np.searchsorted(time, t, side="right") - 1, 0, last)
+        s = np.minimum(t, time[-1]) - time[i]
+        line = values[i] + slopes[i] * s[:, None]
+        h = np.maximum(t - time[i], 0.0)[:, None]
+        return line - T * slopes[i] + np.where(lagged, d[i] * np.exp(-h / Tl), 0.0)
+
+    return u
+
+
 def simulate_two_link(params: dict[str, float], torques: Torques, t_end: float, dt: float, elements: int = 24,
-                      modes: int | None = 12, terms: Terms = Terms(), kelvin_voigt: float = 0.0,
+                      modes: int | None = 12, terms: Terms = Terms(), kelvin_voigt=0.0,
                       theta0=(0.0, 0.0), rates0=(0.0, 0.0), output_every: int = 1, tol: float = 1e-12,
-                      energy: bool = False) -> Result:
+                      energy: bool = False, gravity: float = 0.0, joint_viscous=(0.0, 0.0),
+                      joint_coulomb=(0.0, 0.0), coulomb_smoothing: float = 1e-2, joint_stiffness=(np.inf, np.inf),
+                      actuator_lag=(0.0, 0.0)) -> Result:
     """Simulate the nonlinear two-link flexible arm under joint torques.
 
     Parameters
@@ -94,7 +139,7 @@ def simulate_two_link(params: dict[str, float], torques: Torques, t_end: float, 
     terms
         Geometric terms kept (:class:`flexsim.model.flexible.arm.Terms`; default all, exact geometry).
     kelvin_voigt
-        Bending damping c_kv [s] of both links (0: undamped).
+        Bending damping c_kv [s] of both links, or (c_1, c_2) per link (0: undamped).
     theta0, rates0
         Initial joint angles [rad] and rates [rad/s]; the links start undeformed, at rest in their frames.
     output_every
@@ -102,7 +147,11 @@ def simulate_two_link(params: dict[str, float], torques: Torques, t_end: float, 
     tol
         Newton tolerance on the coordinates [m, rad].
     energy
-        Also return ``kinetic_energy`` and ``potential_energy`` [J].
+        Also return ``kinetic_energy`` and ``potential_energy`` [J] (strain, joint springs, gravity).
+    gravity, joint_viscous, joint_coulomb, coulomb_smoothing, joint_stiffness, actuator_lag
+        The effects, as the fields of :class:`~flexsim.model.flexible.description.NonlinearTwoLink`
+        (physics in :mod:`flexsim.model.flexible.arm`; the lag by :func:`lagged_inputs`, the inputs
+        channels then the applied torques). With joint compliance the rotors start at the link angles.
 
     Returns
     -------
@@ -113,12 +162,17 @@ def simulate_two_link(params: dict[str, float], torques: Torques, t_end: float, 
         Newton failed. ``metadata`` holds the discretization, the solver and its counters.
     """
     wall = _time.perf_counter()
-    u, sample = _input_function(torques, t_end, dt)
-    arm = two_link_arm(params, elements, modes, terms, kelvin_voigt)
+    u, sample = _input_function(torques, t_end, dt, actuator_lag)
+    arm = two_link_arm(params, elements, modes, terms, kelvin_voigt, gravity=gravity, joint_viscous=joint_viscous,
+                       joint_coulomb=joint_coulomb, coulomb_smoothing=coulomb_smoothing,
+                       joint_stiffness=joint_stiffness)
     q0 = np.zeros(arm.n)
     v0 = np.zeros(arm.n)
     q0[:2] = theta0
     v0[:2] = rates0
+    for j in range(2):  # a compliant joint's rotor starts with its link, the spring relaxed
+        q0[arm.drive[j]] = q0[j]
+        v0[arm.drive[j]] = v0[j]
     out = integrate(arm, u, q0, v0, t_end, dt, output_every=output_every, tol=tol)
     tau = u(out["time"])
     y = arm.outputs(out["q"], out["v"], out["a"], tau)
@@ -138,7 +192,10 @@ def simulate_two_link(params: dict[str, float], torques: Torques, t_end: float, 
             "flexsim_version": __version__,
             "model": {"arm": "two_link", "formulation": "floating frame, geometrically exact inextensible links",
                       "elements": int(elements), "modes": modes, "terms": asdict(terms),
-                      "kelvin_voigt": float(kelvin_voigt), "coordinates": arm.n},
+                      "kelvin_voigt": list(arm.kelvin_voigt), "coordinates": arm.n, "gravity": arm.gravity,
+                      "joint_viscous": list(arm.joint_viscous), "joint_coulomb": list(arm.joint_coulomb),
+                      "coulomb_smoothing": arm.coulomb_smoothing, "joint_stiffness": list(arm.joint_stiffness),
+                      "actuator_lag": [float(x) for x in np.broadcast_to(actuator_lag, (2,))]},
             "solver": {"integrator": "gauss_legendre", "order": GaussLegendre.order, "dt": float(dt),
                        "t_end": float(t_end), "tol": float(tol), "input_hold": "linear" if sample else "callable",
                        "output_every": int(output_every)},
@@ -156,7 +213,9 @@ def simulate_model(model: NonlinearTwoLink, time: np.ndarray, U: np.ndarray, out
     :func:`flexsim.simulate.replay.simulate_outputs` for a linear model): the torques U (shape (n, 2), columns
     ``model.inputs``) are held linearly between the samples, the arm starts at rest, undeformed, at
     ``model.initial_angles`` (None: the recorded first samples are not known here, so 0), and is stepped at
-    ``model.step`` (None: the sample interval).
+    ``model.step`` (None: the sample interval). Every field of the model is simulated: gravity, joint
+    friction and compliance, Kelvin-Voigt damping per link (:mod:`flexsim.model.flexible.arm`), the
+    actuators' lag (exact, :func:`lagged_inputs`) and the sensor gains.
 
     Returns
     -------
@@ -170,19 +229,18 @@ def simulate_model(model: NonlinearTwoLink, time: np.ndarray, U: np.ndarray, out
     time = np.asarray(time, dtype=float)
     if abs(time[0]) > 1e-12:
         raise FlexsimError(f"the record must start at t = 0; it starts at {time[0]:g} s")
-    kv = set(model.kelvin_voigt)
-    unsupported = [name for name, value, absent in (
-        ("gravity", model.gravity, 0.0), ("joint_viscous", model.joint_viscous, (0.0, 0.0)),
-        ("joint_coulomb", model.joint_coulomb, (0.0, 0.0)), ("joint_stiffness", model.joint_stiffness, (np.inf, np.inf)),
-        ("actuator_lag", model.actuator_lag, (0.0, 0.0))) if tuple(np.atleast_1d(value)) != tuple(np.atleast_1d(absent))]
-    if unsupported or len(kv) > 1:
-        raise FlexsimError(f"not yet simulated by the nonlinear two-link arm: {unsupported or ['kelvin_voigt per link']}")
     dt = float(model.step or np.median(np.diff(time)))
     t_end = float(time[-1])
-    result = simulate_two_link(model.params, (time, np.asarray(U, dtype=float)), t_end=t_end, dt=dt,
-                               elements=model.elements, modes=model.modes, kelvin_voigt=kv.pop(),
-                               theta0=model.initial_angles or (0.0, 0.0),
-                               output_every=max(1, int(round(float(np.median(np.diff(time))) / dt))))
+    try:
+        result = simulate_two_link(model.params, (time, np.asarray(U, dtype=float)), t_end=t_end, dt=dt,
+                                   elements=model.elements, modes=model.modes, kelvin_voigt=model.kelvin_voigt,
+                                   theta0=model.initial_angles or (0.0, 0.0),
+                                   output_every=max(1, int(round(float(np.median(np.diff(time))) / dt))),
+                                   gravity=model.gravity, joint_viscous=model.joint_viscous,
+                                   joint_coulomb=model.joint_coulomb, coulomb_smoothing=model.coulomb_smoothing,
+                                   joint_stiffness=model.joint_stiffness, actuator_lag=model.actuator_lag)
+    except ValueError as exc:
+        raise FlexsimError(f"the nonlinear two-link replay: {exc}") from None
     if not result.success:
         raise FlexsimError(f"the nonlinear two-link replay failed: {result.message}")
     Y = np.column_stack([model.sensor_gain.get(name, 1.0) * np.interp(time, result.time, result.channels[name])

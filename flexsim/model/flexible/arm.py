@@ -38,10 +38,36 @@ Geometric terms (:class:`Terms`), switchable so that their effect can be measure
 ``coriolis``
     2 α' S r': the Coriolis acceleration of the elastic velocity in the turning frame.
 
-Outputs: joint_angle_n = θ_n; tip_x, tip_y = the link-2 tip in the base frame;
-root_moment_n = the bending moment at the root of link n, the reaction of its
-clamp, τ_n − J_rn α_n'' by the rotor's equation of rotation (as the linear
-model in :mod:`flexsim.model.arms.two_link`), read from accelerations.
+Effects (the fields of :class:`flexsim.model.flexible.description.NonlinearTwoLink`), each by
+virtual power like the rest:
+
+gravity
+    g along −y of the base frame is the base accelerating by +g ŷ: R(θ1)^T (0, g) =
+    (g sin θ1, g cos θ1) is added to ã of every point of link 1 and so, through its tip, of link 2
+    (the mass matrix is unchanged; :meth:`TwoLinkArm.mass_matrix` evaluates without it). Its
+    potential Σ_k m_k g y_k enters :meth:`TwoLinkArm.energy`.
+joint friction
+    the bearing torque f_n = b_n θ_n' + T_c,n tanh(θ_n'/ω_s) acts on rotor n and, reacting, on its
+    stator, against their relative rate θ_n' (the rotor coordinate's rate with compliance): virtual
+    power −f_n δθ_n', a generalized force on that coordinate only. b_n sits in the damping matrix C,
+    the slope T_c,n/ω_s sech²(θ_n'/ω_s) in the Newton matrix (:meth:`TwoLinkArm.damping`).
+Kelvin-Voigt
+    the bending moment EI_n (κ + c_n κ') of link n: C = blockdiag(0, c_1 K_ee1, c_2 K_ee2).
+joint compliance
+    a compliant joint n gets a rotor coordinate θ_rn (rotor n's angle from its stator: the encoder
+    reading), appended after e_2; the rotor's inertia leaves the link frame F_n and turns with
+    α_rn = θ_r1 (joint 1) or θ1 + φ1(ℓ1) + θ_r2 (joint 2); its inertia torque J_rn α_rn'' does virtual
+    work on θ_rn and, for joint 2, on θ1 and e_1 (partial angular velocities 1 and Φ1). The spring's
+    potential ½ k_n (θ_rn − θ_n)² is a block of K. τ_n drives θ_rn. Rotor 2's mass stays at o_2.
+
+Outputs: joint_angle_n = θ_n (θ_rn with compliance: the encoder reads the rotor); tip_x, tip_y =
+the link-2 tip in the base frame; root_moment_n = the elastic bending moment EI_n κ(0) at the
+root of link n (a strain gauge). The clamp's reaction, the total moment EI (κ + c κ')(0), is read
+from the equation of rotation of what drives the root: for a rigid joint the rotor, τ_n − f_n −
+J_rn α_n'' (as the linear model in :mod:`flexsim.model.arms.two_link`), read from accelerations;
+for a compliant joint the spring, k_n (θ_rn − θ_n), the link root having no inertia of its own. With
+Kelvin-Voigt damping the viscous part c_n EI_n κ'(0) is subtracted, κ(0) = −ψ''(0)·e_n in the
+channel's sign (positive = τ_n in static equilibrium).
 
 References
 ----------
@@ -110,20 +136,48 @@ class TwoLinkArm:
     n
         Number of coordinates, 2 + n_1 + n_2.
     K
-        Stiffness matrix blockdiag(0, K_ee1, K_ee2) of the linear curvature, shape (n, n).
+        Stiffness matrix blockdiag(0, K_ee1, K_ee2) of the linear curvature and the joint springs, shape (n, n).
+    C
+        Damping matrix: Kelvin-Voigt blockdiag(0, c_1 K_ee1, c_2 K_ee2) and the joints' viscous friction.
     kelvin_voigt
-        c_kv [s]: bending damping moment EI c_kv κ' (C = c_kv K).
+        (c_1, c_2) [s]: bending damping moment EI_n c_n κ' of each link.
+    gravity, joint_viscous, joint_coulomb, coulomb_smoothing, joint_stiffness
+        The effects (module docstring; :class:`~flexsim.model.flexible.description.NonlinearTwoLink`).
+    drive
+        The coordinate τ_n drives, friction acts on and encoder n reads: θ_n, or θ_rn with compliance.
+    rotor
+        The rotor coordinate θ_rn of joint n, −1 for a rigid joint.
     """
 
     def __init__(self, params: dict[str, float], links: tuple[LinkModes, LinkModes], terms: Terms = Terms(),
-                 kelvin_voigt: float = 0.0) -> None:
+                 kelvin_voigt=0.0, gravity: float = 0.0, joint_viscous=(0.0, 0.0), joint_coulomb=(0.0, 0.0),
+                 coulomb_smoothing: float = 1e-2, joint_stiffness=(np.inf, np.inf)) -> None:
         props = kinematics.TwoLinkProperties.from_params(params)
         self.params, self.props, self.terms, self.links = dict(params), props, terms, links
-        self.kelvin_voigt = float(kelvin_voigt)
+        self.kelvin_voigt = tuple(float(c) for c in np.broadcast_to(np.asarray(kelvin_voigt, dtype=float), (2,)))
+        self.gravity = float(gravity)
+        self.joint_viscous = tuple(float(b) for b in joint_viscous)
+        self.joint_coulomb = tuple(float(t) for t in joint_coulomb)
+        self.coulomb_smoothing = float(coulomb_smoothing)
+        self.joint_stiffness = tuple(float(k) for k in joint_stiffness)
+        if self.coulomb_smoothing <= 0:
+            raise ValueError(f"coulomb_smoothing must be > 0 rad/s; got {coulomb_smoothing!r}")
         n1, n2 = links[0].n, links[1].n
-        self.n = 2 + n1 + n2
         self.e1 = slice(2, 2 + n1)
-        self.e2 = slice(2 + n1, self.n)
+        self.e2 = slice(2 + n1, 2 + n1 + n2)
+        compliant = [j for j in range(2) if np.isfinite(self.joint_stiffness[j])]
+        for j in compliant:
+            if not props.rotor_inertia[j] > 0:
+                raise ValueError(f"joint compliance at joint {j + 1} needs rotor{j + 1}.inertia > 0 (the rotor is a "
+                                 f"coordinate of its own); got {props.rotor_inertia[j]!r}")
+        self.rotor = np.full(2, -1, dtype=np.int64)
+        for i, j in enumerate(compliant):
+            self.rotor[j] = 2 + n1 + n2 + i
+        self.n = 2 + n1 + n2 + len(compliant)
+        self.drive = np.array([self.rotor[j] if self.rotor[j] >= 0 else j for j in range(2)], dtype=np.int64)
+        # the rotor inertias that turn with the link frames (0 where the rotor is a coordinate of its own)
+        frame_rotor = [0.0 if self.rotor[j] >= 0 else props.rotor_inertia[j] for j in range(2)]
+        self._frame_rotor_inertia = tuple(frame_rotor)
         k1, k2 = links[0].x.size + 1, links[1].x.size + 1
         self.k1 = k1
         self.tip1, self.tip2 = k1 - 1, k1 + k2 - 1
@@ -146,14 +200,26 @@ class TwoLinkArm:
                 np.ascontiguousarray(links[0].Phi), np.ascontiguousarray(links[1].Phi),
                 np.ascontiguousarray(self._wh[:, 0]), np.ascontiguousarray(self._wp[:, 0]),
                 self._E, self._wp.shape[2], self.mass,
-                np.array([*props.rotor_inertia, *props.tip_inertia], dtype=float),
-                kernel.GEOMETRY_CODES[terms.geometry], bool(terms.coriolis))
+                np.array([*frame_rotor, *props.tip_inertia], dtype=float),
+                kernel.GEOMETRY_CODES[terms.geometry], bool(terms.coriolis), self.gravity)
+            self._kernel_args_inertia = self._kernel_args[:-1] + (0.0,)  # without gravity: M(q)
         #: evaluate the inertia forces by the compiled kernel (equal links) or by numpy
         self.compiled = self._structured
         self.link_of_point = np.repeat([0, 1], [k1, k2])
         self.K = np.zeros((self.n, self.n))
         self.K[self.e1, self.e1] = links[0].K_ee
         self.K[self.e2, self.e2] = links[1].K_ee
+        self.C = np.zeros((self.n, self.n))
+        self.C[self.e1, self.e1] = self.kelvin_voigt[0] * links[0].K_ee
+        self.C[self.e2, self.e2] = self.kelvin_voigt[1] * links[1].K_ee
+        for j in range(2):
+            d = self.drive[j]
+            self.C[d, d] += self.joint_viscous[j]
+            if self.rotor[j] >= 0:  # the spring ½ k (θ_rn − θ_n)²
+                r, k = self.rotor[j], self.joint_stiffness[j]
+                self.K[np.ix_([j, r], [j, r])] += k * np.array([[1.0, -1.0], [-1.0, 1.0]])
+        self._joints = (self.drive, self.rotor, np.array(props.rotor_inertia, dtype=float),
+                        np.array(self.joint_coulomb, dtype=float), self.coulomb_smoothing)
 
     # ----- pieces ------------------------------------------------------------------------
     def _integrate(self, g):
@@ -196,20 +262,22 @@ class TwoLinkArm:
             return 1.0 - 0.5 * phi * phi, phi, -phi, one, -one, zero
         return one, phi, zero, one, zero, zero
 
-    def _inertia(self, q, v, a):
-        """Generalized inertia forces (b, n) and F·∂²r/∂φ² at the points (b, j) (the geometric stiffness)."""
+    def _inertia(self, q, v, a, gravity: bool = True):
+        """Generalized inertia (and gravity) forces of the links, bodies and the rotors turning with the link
+        frames (b, n), and F·∂²r/∂φ² at the points (b, j) (the geometric stiffness)."""
         q, v, a = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a))
         if self.compiled:
             return kernel.inertia_forces(np.ascontiguousarray(q), np.ascontiguousarray(v), np.ascontiguousarray(a),
-                                         *self._kernel_args)
-        return self._inertia_numpy(q, v, a)
+                                         *(self._kernel_args if gravity else self._kernel_args_inertia))
+        return self._inertia_numpy(q, v, a, self.gravity if gravity else 0.0)
 
-    def _inertia_numpy(self, q, v, a):
+    def _inertia_numpy(self, q, v, a, g=0.0):
         """:meth:`_inertia` in numpy: the readable statement of the equations (module docstring)."""
         b = q.shape[0]
-        J_r1, J_r2 = self.props.rotor_inertia
+        J_r1, J_r2 = self._frame_rotor_inertia
         J_t1, J_t2 = self.props.tip_inertia
-        E3 = np.concatenate([q[:, 2:], v[:, 2:], a[:, 2:]])  # (3b, ne): e, e', e''
+        e = slice(2, self.e2.stop)
+        E3 = np.concatenate([q[:, e], v[:, e], a[:, e]])  # (3b, ne): e, e', e''
         D = E3 @ self.fine_dpsi.T
         p, dp, ddp = D[:b], D[b:2 * b], D[2 * b:]  # φ, φ', φ'' at the integration points
         X, Y, X1, Y1, X2, Y2 = self._tangent(p)
@@ -227,6 +295,9 @@ class TwoLinkArm:
         # ã = α'' S r − α'² r + 2 α' S r' + r''  (S r = (−r_y, r_x))
         ax = -al_k * ry - om2 * rx - cor * dry + ddrx
         ay = al_k * rx - om2 * ry + cor * drx + ddry
+        # gravity: the base accelerates by +g ŷ, seen in F_1 as R(θ1)^T (0, g); link 2 inherits it at its origin
+        ax[:, :self.k1] += (g * np.sin(q[:, 0]))[:, None]
+        ay[:, :self.k1] += (g * np.cos(q[:, 0]))[:, None]
         # origin of link 2: the tip of link 1, its acceleration turned into F_2 by −γ = −(φ1 + θ2)
         gamma = phi[:, 0] + q[:, 1]
         c, sn = np.cos(gamma), np.sin(gamma)
@@ -243,25 +314,48 @@ class TwoLinkArm:
         fy[:, self.tip1] += sn * F2x + c * F2y
         torque_t1 = J_t1 * (a[:, 0] + ddphi[:, 0])
         M1 = (rx[:, :k1] * fy[:, :k1] - ry[:, :k1] * fx[:, :k1]).sum(axis=1) + torque_t1 + J_r1 * a[:, 0]
-        Q = np.empty_like(q)
+        Q = np.zeros_like(q)
         Q[:, 0] = M1 + M2
         Q[:, 1] = M2
         Fx, Fy = np.split(self._integrate_adjoint(np.concatenate([fx, fy])), 2)  # carried to the integration points
-        Q[:, 2:] = (Fx * X1 + Fy * Y1) @ self.fine_dpsi + np.stack([torque_t1 + M2, torque_t2], axis=-1) @ self.Phi.T
+        Q[:, e] = (Fx * X1 + Fy * Y1) @ self.fine_dpsi + np.stack([torque_t1 + M2, torque_t2], axis=-1) @ self.Phi.T
         return Q, Fx * X2 + Fy * Y2
+
+    def joint_forces(self, v, a, tau) -> np.ndarray:
+        """The rotors of compliant joints, the joints' Coulomb friction and −B τ, shape (b, n) (module docstring;
+        compiled: :func:`flexsim.model.flexible.kernel.joint_forces`)."""
+        v, a, tau = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (v, a, tau))
+        R = np.zeros((v.shape[0], self.n))
+        J_r = self.props.rotor_inertia
+        Phi1 = self.links[0].Phi
+        if self.rotor[0] >= 0:
+            R[:, self.rotor[0]] += J_r[0] * a[:, self.rotor[0]]
+        if self.rotor[1] >= 0:  # α_r2 = θ1 + φ1(ℓ1) + θ_r2; partial angular velocities 1 (θ1, θ_r2) and Φ1 (e_1)
+            torque = J_r[1] * (a[:, 0] + a[:, self.e1] @ Phi1 + a[:, self.rotor[1]])
+            R[:, self.rotor[1]] += torque
+            R[:, 0] += torque
+            R[:, self.e1] += torque[:, None] * Phi1
+        R[:, self.drive] += self.friction_torques(v)[1] - tau
+        return R
+
+    def friction_torques(self, v) -> tuple[np.ndarray, np.ndarray]:
+        """(viscous b_n θ_n', Coulomb T_c,n tanh(θ_n'/ω_s)) [N m] of each joint's bearing, shapes (b, 2)."""
+        rate = np.atleast_2d(v)[:, self.drive]
+        return (np.asarray(self.joint_viscous) * rate,
+                np.asarray(self.joint_coulomb) * np.tanh(rate / self.coulomb_smoothing))
 
     # ----- the equations -----------------------------------------------------------------
     def inertia(self, q, v, a) -> np.ndarray:
-        """Generalized inertia forces M(q) a + h(q, v) [N m, N], shape (b, n) for q, v, a shape (b, n)."""
-        return self._inertia(q, v, a)[0]
+        """Generalized inertia forces M(q) a + h(q, v) [N m, N] (with the rotors of compliant joints, without
+        gravity), shape (b, n) for q, v, a shape (b, n)."""
+        Q = self._inertia(q, v, a, gravity=False)[0]
+        return Q + self.joint_forces(np.zeros_like(Q), a, np.zeros((Q.shape[0], 2)))
 
     def elastic(self, q, v) -> np.ndarray:
-        """Generalized elastic and Kelvin-Voigt forces K q + C v (exact for the elastica), shape (b, n)."""
+        """Generalized elastic, Kelvin-Voigt and viscous-friction forces K q + C v (exact for the elastica),
+        shape (b, n)."""
         q, v = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v))
-        Q = q @ self.K.T
-        if self.kelvin_voigt:
-            Q += self.kelvin_voigt * (v @ self.K.T)
-        return Q
+        return q @ self.K.T + v @ self.C.T
 
     def tangent_stiffness(self, q) -> np.ndarray:
         """∂(∂U/∂q)/∂q = K [N/m, N, N m], shape (n, n)."""
@@ -274,75 +368,115 @@ class TwoLinkArm:
         _, g = self._inertia(q, v, a)
         Kg = np.zeros((self.n, self.n))
         D = self.fine_dpsi
-        Kg[2:, 2:] = (g[0] * D.T) @ D
+        e = slice(2, self.e2.stop)
+        Kg[e, e] = (g[0] * D.T) @ D
         return Kg
 
-    def damping(self) -> np.ndarray:
-        """Kelvin-Voigt damping matrix c_kv K, shape (n, n)."""
-        return self.kelvin_voigt * self.K
+    def damping(self, v=None) -> np.ndarray:
+        """The damping of the Newton matrix, shape (n, n): C (Kelvin-Voigt, viscous friction) and, at rates v,
+        the slope T_c,n/ω_s sech²(θ_n'/ω_s) of each joint's Coulomb friction."""
+        if v is None or not any(self.joint_coulomb):
+            return self.C
+        C = self.C.copy()
+        x = np.asarray(v, dtype=float).reshape(-1)[self.drive] / self.coulomb_smoothing
+        slope = np.asarray(self.joint_coulomb) / self.coulomb_smoothing / np.cosh(np.clip(x, -300, 300)) ** 2
+        C[self.drive, self.drive] += slope
+        return C
 
     def residual(self, q, v, a, tau) -> np.ndarray:
-        """M(q) a + h(q, v) + ∂U/∂q + C v − B τ, shape (b, n); τ shape (b, 2) [N m]."""
-        R = self._inertia(q, v, a)[0] + self.elastic(q, v)
-        R[:, :2] -= np.atleast_2d(tau)
-        return R
+        """M(q) a + h(q, v) + ∂V_g/∂q + ∂U/∂q + C v + f_c(v) − B τ, shape (b, n); τ shape (b, 2) [N m]."""
+        return self._inertia(q, v, a)[0] + self.elastic(q, v) + self.joint_forces(v, a, tau)
 
     def newton_stages(self, q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations):
         """The integrator's simplified Newton on the stage accelerations, compiled
         (:func:`flexsim.model.flexible.kernel.newton_stages`); None without the compiled kernel."""
         if not self.compiled:
             return None
-        return kernel.newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations, self.K,
-                                    self.kelvin_voigt, self._kernel_args)
+        return kernel.newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations, self.K, self.C,
+                                    self._joints, self._kernel_args)
 
     def corrected_acceleration(self, q, v, a, u, M_inv, tol, iterations):
         """Accelerations by corrections with an approximate inverse mass matrix, compiled
         (:func:`flexsim.model.flexible.kernel.acceleration`); None without the compiled kernel."""
         if not self.compiled:
             return None
-        return kernel.acceleration(q, v, a, u, M_inv, tol, iterations, self.K, self.kelvin_voigt, self._kernel_args)
+        return kernel.acceleration(q, v, a, u, M_inv, tol, iterations, self.K, self.C, self._joints,
+                                   self._kernel_args)
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) [kg, kg m, kg m²], shape (n, n): the inertia forces at q' = 0 against unit accelerations."""
         q = np.asarray(q, dtype=float).reshape(1, -1)
         eye = np.eye(self.n)
-        M = self._inertia(np.repeat(q, self.n, axis=0), np.zeros((self.n, self.n)), eye)[0].T
+        M = self.inertia(np.repeat(q, self.n, axis=0), np.zeros((self.n, self.n)), eye).T
         return 0.5 * (M + M.T)
 
     # ----- outputs -----------------------------------------------------------------------
     def joint_frame_accelerations(self, q, v, a) -> np.ndarray:
         """(α1'', α2'') [rad/s²] of the link root frames, shape (b, 2)."""
         q, a = np.atleast_2d(q), np.atleast_2d(a)
-        return np.stack([a[:, 0], a[:, 0] + a[:, 2:] @ self.Phi[:, 0] + a[:, 1]], axis=-1)
+        return np.stack([a[:, 0], a[:, 0] + a[:, self.e1] @ self.links[0].Phi + a[:, 1]], axis=-1)
+
+    def root_moments(self, q, v, a, tau) -> tuple[np.ndarray, np.ndarray]:
+        """(clamp reaction EI (κ + c κ')(0), elastic part EI κ(0)) [N m] at the root of each link, shapes (b, 2)
+        (module docstring)."""
+        q, v, tau = np.atleast_2d(q), np.atleast_2d(v), np.atleast_2d(tau)
+        alpha = self.joint_frame_accelerations(q, v, a)
+        viscous, coulomb = self.friction_torques(v)
+        total = np.empty((q.shape[0], 2))
+        for j in range(2):
+            if self.rotor[j] >= 0:
+                total[:, j] = self.joint_stiffness[j] * (q[:, self.rotor[j]] - q[:, j])
+            else:
+                total[:, j] = tau[:, j] - viscous[:, j] - coulomb[:, j] - self.props.rotor_inertia[j] * alpha[:, j]
+        elastic = total.copy()
+        for j, (link, e) in enumerate(zip(self.links, (self.e1, self.e2))):
+            if self.kelvin_voigt[j]:  # the root moment is −EI ψ''(0)·e in the channel's sign (= τ_n in statics)
+                elastic[:, j] += self.kelvin_voigt[j] * link.EI * (v[:, e] @ link.root_curvature)
+        return total, elastic
 
     def tip_position(self, q) -> np.ndarray:
         """End-effector position (x, y) [m] in the base frame, shape (b, 2)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
-        X, Y, *_ = self._tangent(q[:, 2:] @ self.fine_dpsi.T)
+        X, Y, *_ = self._tangent(q[:, 2:self.e2.stop] @ self.fine_dpsi.T)
         Rx, Ry = np.split(self._integrate(np.concatenate([X, Y])), 2)
         r = np.stack([Rx[:, [self.tip1, self.tip2]], Ry[:, [self.tip1, self.tip2]]], axis=-1)  # (b, tip, 2)
-        phi1 = q[:, 2:] @ self.Phi[:, 0]
+        phi1 = q[:, self.e1] @ self.links[0].Phi
         return _rotate(q[:, 0], r[:, 0]) + _rotate(q[:, 0] + phi1 + q[:, 1], r[:, 1])
+
+    def point_heights(self, q) -> np.ndarray:
+        """y [m] in the base frame of the mass points (:attr:`mass`: each link's quadrature points, then its tip),
+        shape (b, k1 + k2)."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        X, Y, *_ = self._tangent(q[:, 2:self.e2.stop] @ self.fine_dpsi.T)
+        Rx, Ry = np.split(self._integrate(np.concatenate([X, Y])), 2)
+        k1 = self.k1
+        a1 = q[:, 0][:, None]
+        a2 = (q[:, 0] + q[:, self.e1] @ self.links[0].Phi + q[:, 1])[:, None]
+        y1 = np.sin(a1) * Rx[:, :k1] + np.cos(a1) * Ry[:, :k1]
+        y2 = y1[:, -1:] + np.sin(a2) * Rx[:, k1:] + np.cos(a2) * Ry[:, k1:]
+        return np.concatenate([y1, y2], axis=1)
 
     def outputs(self, q, v, a, tau) -> dict[str, np.ndarray]:
         """The :data:`CHANNELS` at states q, v, a under torques τ, each shape (b,)."""
         q = np.atleast_2d(q)
-        tau = np.atleast_2d(tau)
         tip = self.tip_position(q)
-        alpha = self.joint_frame_accelerations(q, v, a)
-        J_r = self.props.rotor_inertia
-        return {"joint_angle_1": q[:, 0], "joint_angle_2": q[:, 1], "tip_x": tip[:, 0], "tip_y": tip[:, 1],
-                "root_moment_1": tau[:, 0] - J_r[0] * alpha[:, 0], "root_moment_2": tau[:, 1] - J_r[1] * alpha[:, 1]}
+        _, moment = self.root_moments(q, v, a, tau)
+        return {"joint_angle_1": q[:, self.drive[0]], "joint_angle_2": q[:, self.drive[1]],
+                "tip_x": tip[:, 0], "tip_y": tip[:, 1], "root_moment_1": moment[:, 0], "root_moment_2": moment[:, 1]}
 
     def energy(self, q, v) -> tuple[np.ndarray, np.ndarray]:
-        """Kinetic ½ v^T M(q) v and strain energy ½ q^T K q [J] of each state, shapes (b,)."""
+        """Kinetic ½ v^T M(q) v and potential energy [J] of each state, shapes (b,): the strain and joint
+        springs' ½ q^T K q and gravity's Σ_k m_k g y_k (rotor 1 on the base, at y = 0)."""
         q, v = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v))
         T = np.array([0.5 * vi @ self.mass_matrix(qi) @ vi for qi, vi in zip(q, v)])
-        return T, 0.5 * np.einsum("bi,ij,bj->b", q, self.K, q)
+        V = 0.5 * np.einsum("bi,ij,bj->b", q, self.K, q)
+        if self.gravity:
+            V = V + self.gravity * self.point_heights(q) @ self.mass
+        return T, V
 
 
 def two_link_arm(params: dict[str, float], elements: int = 24, modes: int | None = 12, terms: Terms = Terms(),
-                 kelvin_voigt: float = 0.0, points: int = 4) -> TwoLinkArm:
+                 kelvin_voigt=0.0, points: int = 4, **effects) -> TwoLinkArm:
     """Build the nonlinear two-link arm.
 
     Parameters
@@ -357,13 +491,16 @@ def two_link_arm(params: dict[str, float], elements: int = 24, modes: int | None
     terms
         Geometric terms kept.
     kelvin_voigt
-        Bending damping c_kv [s] (0: undamped).
+        Bending damping c_kv [s] of both links, or (c_1, c_2) (0: undamped).
     points
         Gauss points per element for the link inertia.
+    **effects
+        ``gravity``, ``joint_viscous``, ``joint_coulomb``, ``coulomb_smoothing``, ``joint_stiffness``
+        (:class:`TwoLinkArm`).
     """
     props = kinematics.TwoLinkProperties.from_params(params)
     tip_mass = (props.tip_mass[0] + props.rotor_mass[1], props.tip_mass[1])
     tip_inertia = (props.tip_inertia[0] + props.rotor_inertia[1], props.tip_inertia[1])
     links = tuple(link_modes(params[f"link{n}.length"], params[f"link{n}.mass"], params[f"link{n}.EI"], elements,
                              modes, points, tip_mass[n - 1], tip_inertia[n - 1]) for n in (1, 2))
-    return TwoLinkArm(params, links, terms, kelvin_voigt)
+    return TwoLinkArm(params, links, terms, kelvin_voigt, **effects)

@@ -107,14 +107,17 @@ def _link_forces(fx, fy, tang, D, wh, wp, E, P, moment, Phi, Qe, G):
 
 
 @njit(cache=True, fastmath=True)
-def inertia_forces(q, v, a, D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, geometry, coriolis):
-    """Generalized inertia forces M(q) a + h(q, v), shape (b, n), and F·∂²r/∂φ² at the integration points,
-    shape (b, j1 + j2).
+def inertia_forces(q, v, a, D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, geometry, coriolis, gravity):
+    """Generalized inertia and gravity forces M(q) a + h(q, v) + ∂V_g/∂q, shape (b, n), and F·∂²r/∂φ² at the
+    integration points, shape (b, j1 + j2).
 
-    q, v, a (b, n) with n = 2 + n1 + n2; D1, D2: ψ' at the integration points of each link; Phi1, Phi2: ψ'(ℓ);
-    wh (2, P), wp (2, P, P): the integration weights of each link [m]; mass (2 (E P + 1),): the point
-    masses [kg] (each link's tip body last); inertias: J_r1, J_r2, J_t1, J_t2 [kg m²]; geometry: a
-    code of :data:`GEOMETRY_CODES`; coriolis: keep 2 α' S r'."""
+    q, v, a (b, n) with n >= 2 + n1 + n2 (the rotor coordinates of compliant joints last: their columns of
+    the result are 0 here, :func:`joint_forces` adds them); D1, D2: ψ' at the integration points of each
+    link; Phi1, Phi2: ψ'(ℓ); wh (2, P), wp (2, P, P): the integration weights of each link [m]; mass
+    (2 (E P + 1),): the point masses [kg] (each link's tip body last); inertias: J_r1, J_r2, J_t1, J_t2
+    [kg m²] (J_rn = 0 for a compliant joint: the rotor is a coordinate of its own); geometry: a code of
+    :data:`GEOMETRY_CODES`; coriolis: keep 2 α' S r'; gravity: g [m/s²] along −y of the base frame, the
+    base accelerating by +g ŷ (in F_1: (g sin θ1, g cos θ1))."""
     b, n = q.shape
     n1 = D1.shape[1]
     n2 = D2.shape[1]
@@ -122,7 +125,7 @@ def inertia_forces(q, v, a, D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, ge
     j2 = D2.shape[0]
     k = E * P + 1
     J_r1, J_r2, J_t1, J_t2 = inertias[0], inertias[1], inertias[2], inertias[3]
-    Q = np.empty((b, n))
+    Q = np.zeros((b, n))
     Gout = np.empty((b, j1 + j2))
     r1 = np.empty((6, k))
     r2 = np.empty((6, k))
@@ -139,8 +142,8 @@ def inertia_forces(q, v, a, D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, ge
     for row in range(b):
         _link_kinematics(q[row, 2:2 + n1], v[row, 2:2 + n1], a[row, 2:2 + n1], D1, wh[0], wp[0], E, P, geometry,
                          r1, t1)
-        _link_kinematics(q[row, 2 + n1:], v[row, 2 + n1:], a[row, 2 + n1:], D2, wh[1], wp[1], E, P, geometry,
-                         r2, t2)
+        _link_kinematics(q[row, 2 + n1:2 + n1 + n2], v[row, 2 + n1:2 + n1 + n2], a[row, 2 + n1:2 + n1 + n2], D2,
+                         wh[1], wp[1], E, P, geometry, r2, t2)
         phi1 = 0.0
         dphi1 = 0.0
         ddphi1 = 0.0
@@ -157,10 +160,12 @@ def inertia_forces(q, v, a, D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, ge
         al2 = a[row, 0] + ddphi1 + a[row, 1]
         c1 = 2.0 * om1 if coriolis else 0.0
         c2 = 2.0 * om2 if coriolis else 0.0
-        # ã = α'' S r − α'² r + 2 α' S r' + r''  (S r = (−r_y, r_x)), link 1
+        gx = gravity * np.sin(q[row, 0])
+        gy = gravity * np.cos(q[row, 0])
+        # ã = R(α1)^T ö + α'' S r − α'² r + 2 α' S r' + r''  (S r = (−r_y, r_x)), link 1; ö = g ŷ
         for i in range(k):
-            ax = -al1 * r1[1, i] - om1 * om1 * r1[0, i] - c1 * r1[3, i] + r1[4, i]
-            ay = al1 * r1[0, i] - om1 * om1 * r1[1, i] + c1 * r1[2, i] + r1[5, i]
+            ax = gx - al1 * r1[1, i] - om1 * om1 * r1[0, i] - c1 * r1[3, i] + r1[4, i]
+            ay = gy + al1 * r1[0, i] - om1 * om1 * r1[1, i] + c1 * r1[2, i] + r1[5, i]
             fx1[i] = mass[i] * ax
             fy1[i] = mass[i] * ay
         tipx = ax
@@ -209,22 +214,49 @@ def inertia_forces(q, v, a, D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, ge
 
 
 @njit(cache=True, fastmath=True)
-def residual(q, v, a, tau, K, kelvin_voigt, args):
-    """M(q) a + h(q, v) + K q + c_kv K v − B τ, shape (b, n)
-    (:meth:`~flexsim.model.flexible.arm.TwoLinkArm.residual`); ``args`` the arrays after ``a`` of
-    :func:`inertia_forces`."""
-    D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, geometry, coriolis = args
-    R, _ = inertia_forces(q, v, a, D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, geometry, coriolis)
+def joint_forces(R, v, a, tau, joints, Phi1, n1):
+    """Add to R (b, n) the rotors of compliant joints, the joints' Coulomb friction and the torques.
+
+    ``joints`` = (drive, rotor, J_r, coulomb, smoothing): drive (2,) the coordinate τ_n drives and friction
+    acts on (θ_n, or rotor n's θ_rn with compliance), rotor (2,) the rotor coordinate of joint n or −1,
+    J_r (2,) [kg m²], coulomb (2,) T_c,n [N m], smoothing ω_s [rad/s] (:meth:`TwoLinkArm.joint_forces`,
+    :mod:`flexsim.model.flexible.arm`)."""
+    drive, rotor, J_r, coulomb, smoothing = joints
+    b = R.shape[0]
+    for row in range(b):
+        if rotor[0] >= 0:  # rotor 1 turns by θ_r1 from the base
+            R[row, rotor[0]] += J_r[0] * a[row, rotor[0]]
+        if rotor[1] >= 0:  # rotor 2 turns with the link-1 tip body: α_r2 = θ1 + φ1(ℓ) + θ_r2
+            alpha = a[row, 0] + a[row, rotor[1]]
+            for m in range(n1):
+                alpha += Phi1[m] * a[row, 2 + m]
+            torque = J_r[1] * alpha
+            R[row, rotor[1]] += torque
+            R[row, 0] += torque
+            for m in range(n1):
+                R[row, 2 + m] += torque * Phi1[m]
+        for j in range(2):
+            d = drive[j]
+            if coulomb[j] != 0.0:
+                R[row, d] += coulomb[j] * np.tanh(v[row, d] / smoothing)
+            R[row, d] -= tau[row, j]
+
+
+@njit(cache=True, fastmath=True)
+def residual(q, v, a, tau, K, C, joints, args):
+    """M(q) a + h(q, v) + ∂V_g/∂q + K q + C v + f_c(v) − B τ, shape (b, n)
+    (:meth:`~flexsim.model.flexible.arm.TwoLinkArm.residual`); ``joints`` as :func:`joint_forces`, ``args``
+    the arrays after ``a`` of :func:`inertia_forces`."""
+    D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, geometry, coriolis, gravity = args
+    R, _ = inertia_forces(q, v, a, D1, D2, Phi1, Phi2, wh, wp, E, P, mass, inertias, geometry, coriolis, gravity)
     R += q @ K.T
-    if kelvin_voigt != 0.0:
-        R += kelvin_voigt * (v @ K.T)
-    R[:, 0] -= tau[:, 0]
-    R[:, 1] -= tau[:, 1]
+    R += v @ C.T
+    joint_forces(R, v, a, tau, joints, Phi1, D1.shape[1])
     return R
 
 
 @njit(cache=True, fastmath=True)
-def newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations, K, kelvin_voigt, args):
+def newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations, K, C, joints, args):
     """The simplified Newton iteration of :meth:`flexsim.simulate.integrators.nonlinear.GaussLegendre._solve_stages`
     (the same steps and stopping rule), compiled: returns the stage accelerations X (s, n), the
     iterations and whether it converged."""
@@ -240,7 +272,7 @@ def newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations, K, kelvin
             for m in range(n):
                 V[i, m] = v[m] + h * AX[i, m]
                 Q[i, m] = q[m] + h * c[i] * v[m] + h * h * A2X[i, m]
-        R = residual(Q, V, X, u, K, kelvin_voigt, args)
+        R = residual(Q, V, X, u, K, C, joints, args)
         dX = -(J_inv @ R.ravel()).reshape((s, n))
         X += dX
         change = 0.0
@@ -259,13 +291,13 @@ def newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations, K, kelvin
 
 
 @njit(cache=True, fastmath=True)
-def acceleration(q, v, a, tau, M_inv, tol, iterations, K, kelvin_voigt, args):
+def acceleration(q, v, a, tau, M_inv, tol, iterations, K, C, joints, args):
     """Accelerations from M(q) a = B τ − f(q, v) by corrections a ← a − M_inv R(q, v, a) from a guess,
     (:meth:`~flexsim.simulate.integrators.nonlinear.GaussLegendre.acceleration`): returns a and
     whether the last correction fell below tol max(1, max |a|)."""
     a = a.copy()
     for _ in range(iterations):
-        R = residual(q.reshape((1, -1)), v.reshape((1, -1)), a.reshape((1, -1)), tau, K, kelvin_voigt, args)
+        R = residual(q.reshape((1, -1)), v.reshape((1, -1)), a.reshape((1, -1)), tau, K, C, joints, args)
         da = -(M_inv @ R[0])
         a += da
         if np.max(np.abs(da)) <= tol * max(1.0, np.max(np.abs(a))):

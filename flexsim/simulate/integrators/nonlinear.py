@@ -23,8 +23,8 @@ left to the iteration: they contract it by about h |θ'| per iteration. Its inve
 converges in at most ``reuse_iterations`` iterations (and at most
 ``reuse_steps`` steps), and is rebuilt otherwise.
 
-The system is any object with ``n``, ``tangent_stiffness(q)``, ``geometric_stiffness(q, v, a)``, ``damping()``
-(shape (n, n)), ``residual(q, v, a, u)`` (batched over a leading axis, returning
+The system is any object with ``n``, ``tangent_stiffness(q)``, ``geometric_stiffness(q, v, a)``, ``damping(v)``
+(shape (n, n), at the rates v: a nonlinear damping force enters by its slope), ``residual(q, v, a, u)`` (batched over a leading axis, returning
 M(q) a + f(q, v) − B u) and ``mass_matrix(q)``; see
 :class:`flexsim.model.flexible.arm.TwoLinkArm`. Optionally it offers the
 iterations compiled: ``newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations)
@@ -136,7 +136,7 @@ class GaussLegendre:
         M = self.system.mass_matrix(q)
         self.stats["mass_matrices"] += 1
         Kt = self.system.tangent_stiffness(q) + self.system.geometric_stiffness(q[None], v[None], a[None])
-        return M, Kt, self.system.damping()
+        return M, Kt, self.system.damping(v)
 
     def acceleration(self, t: float, q, v, guess=None, tol: float = 1e-6) -> np.ndarray:
         """Accelerations at (t, q, v) from M(q) a = B u − f(q, v), shape (n,).
