@@ -5,6 +5,7 @@ Usage::
     python benchmarks/two_link_nonlinear.py reference [--elements 64] [--dt 1.25e-5]
     python benchmarks/two_link_nonlinear.py study
     python benchmarks/two_link_nonlinear.py timing
+    python benchmarks/two_link_nonlinear.py settings [--case slew_multisine]
 
 ``reference`` runs flexsim's exudyn backend (ANCF cable elements, generalized-α
 ρ∞ = 0.9) on the 90° slew of Damaren (1998), 4 s, with and without the
@@ -20,6 +21,11 @@ and the time of one replay as a ratio to exudyn's, measured in the same run.
 a child process with an empty cache), one 4 s replay with them, the same replay
 with the numpy form of the equations and the Python Newton loop, and exudyn's
 converged run (0.1 s timed, scaled to 4 s); wall and CPU time, with the load.
+``settings`` times the 4 s replay for meshes, mode counts and Newton tolerances,
+interleaved (each setting run ``--repeat`` times in turns, the median kept), with
+the largest error of each channel against a finer, tighter replay (``--reference``,
+default 32 elements, 14 modes, tol 1e-14) in units of the noise of a record (shared/data/README.md:
+1e-5 rad, 1e-5 m, 1e-3 N m): the table from which the defaults are chosen.
 """
 
 from __future__ import annotations
@@ -130,6 +136,12 @@ def main(argv=None) -> int:
     st.add_argument("--elements", type=int, nargs="+", default=[8, 16, 32])
     st.add_argument("--steps-t-end", type=float, default=0.5)
     st.add_argument("--terms-t-end", type=float, default=2.0)
+    se = sub.add_parser("settings", help="time and error of the replay per mesh, modes and Newton tolerance")
+    se.add_argument("--case", default="slew", choices=list(CASES))
+    se.add_argument("--repeat", type=int, default=2)
+    se.add_argument("--reference", default="32/14/1e-14", help="elements/modes/tol of the reference replay")
+    se.add_argument("--settings", nargs="+", default=list(SETTINGS),
+                    help="elements/modes/tol, e.g. 24/12/1e-12")
     tm = sub.add_parser("timing", help="time one replay: compiled, numpy form, exudyn")
     tm.add_argument("--numpy-t-end", type=float, default=4.0)
     args = parser.parse_args(argv)
@@ -137,6 +149,8 @@ def main(argv=None) -> int:
         reference(args)
     elif args.command == "timing":
         timing(args)
+    elif args.command == "settings":
+        settings(args)
     else:
         study(args)
     return 0
@@ -177,15 +191,16 @@ def timing(args) -> None:
     print(f"compiled: 4 s replay {wall:.2f} s wall, {cpu:.2f} s CPU; {res.metadata['stats']}")
     if err:
         print("  RMS against the exudyn reference: " + ", ".join(f"{k} {v:.2e}" for k, v in err.items()))
-    saved = TwoLinkArm.newton_stages, TwoLinkArm.corrected_acceleration, TwoLinkArm._inertia
+    saved = TwoLinkArm.newton_stages, TwoLinkArm.corrected_acceleration, TwoLinkArm._inertia, TwoLinkArm.run_steps
     try:
         TwoLinkArm.newton_stages = lambda self, *a: None
         TwoLinkArm.corrected_acceleration = lambda self, *a: None
+        TwoLinkArm.run_steps = lambda self, *a: None
         TwoLinkArm._inertia = lambda self, q, v, a: TwoLinkArm._inertia_numpy(
             self, *(np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a)))
         nwall, ncpu, nres = _timed(lambda: replay("slew", t_end=args.numpy_t_end))
     finally:
-        TwoLinkArm.newton_stages, TwoLinkArm.corrected_acceleration, TwoLinkArm._inertia = saved
+        TwoLinkArm.newton_stages, TwoLinkArm.corrected_acceleration, TwoLinkArm._inertia, TwoLinkArm.run_steps = saved
     scale = T_END / args.numpy_t_end
     report["numpy"] = {"t_end": args.numpy_t_end, "wall_s": nwall, "cpu_s": ncpu,
                        "difference_rad": float(max(np.abs(nres.channels[k] - res.channels[k][:nres.time.size]).max()
@@ -207,6 +222,63 @@ def timing(args) -> None:
 
 def rms(x) -> float:
     return float(np.sqrt(np.mean(np.square(x))))
+
+
+#: the noise of a record per channel (shared/data/README.md): errors are judged in these units
+NOISE = {"joint_angle_1": 1e-5, "joint_angle_2": 1e-5, "tip_x": 1e-5, "tip_y": 1e-5, "root_moment_1": 1e-3,
+         "root_moment_2": 1e-3}
+#: settings elements/modes/tol of ``settings`` (the first: the defaults before this study)
+SETTINGS = ("24/12/1e-12", "24/12/1e-10", "24/12/1e-9", "24/12/1e-8", "20/12/1e-10", "16/12/1e-10", "20/10/1e-10",
+            "16/10/1e-10", "12/10/1e-10")
+
+
+def settings(args) -> None:
+    """Time and error of the 4 s replay per setting (module docstring)."""
+    from flexsim.simulate.two_link_nonlinear import simulate_two_link as run
+
+    case = args.case
+    time_, tau = torques(case)
+
+    def replay_with(elements, modes, tol):
+        return run(params(), (time_, tau), T_END, DT, elements, modes, tol=tol)
+
+    load = [os.getloadavg()]
+    replay_with(4, 4, 1e-12)  # load the kernels
+    ref_setting = tuple(f(x) for f, x in zip((int, int, float), args.reference.split("/")))
+    ref = replay_with(*ref_setting)
+    parsed = [(int(e), int(m), float(t)) for e, m, t in (x.split("/") for x in args.settings)]
+    times = {p: [] for p in parsed}
+    results = {}
+    for _ in range(args.repeat):  # interleaved: every setting once per round
+        for p in parsed:
+            wall, cpu, res = _timed(lambda: replay_with(*p))
+            times[p].append((wall, cpu))
+            results[p] = res
+    load.append(os.getloadavg())
+    print(f"case {case}, 4 s at dt = {DT:g} s; errors: max |y − y_ref| over the run in noise units (reference "
+          f"{ref_setting[0]} elements, {ref_setting[1]} modes, tol {ref_setting[2]:g}); load average {load[0][0]:.1f} "
+          f"before, {load[1][0]:.1f} after")
+    print("| elements | modes | tol | CPU [s] | wall [s] | Newton iterations | joint angles | tip | root moments |")
+    print("|---|---|---|---|---|---|---|---|---|  (each: max / RMS over the run)")
+    rows = []
+    for p in parsed:
+        res = results[p]
+        err = {k: float(np.abs(res.channels[k] - ref.channels[k]).max() / NOISE[k]) for k in NOISE}
+        err_rms = {k: rms(res.channels[k] - ref.channels[k]) / NOISE[k] for k in NOISE}
+        wall, cpu = (float(np.median([t[i] for t in times[p]])) for i in (0, 1))
+        rows.append({"setting": p, "cpu_s": cpu, "wall_s": wall, "stats": res.metadata["stats"], "errors": err,
+                     "errors_rms": err_rms})
+
+        def pair(a, b):
+            return f"{max(err[a], err[b]):.3f} / {max(err_rms[a], err_rms[b]):.3f}"
+
+        print(f"| {p[0]} | {p[1]} | {p[2]:g} | {cpu:.2f} | {wall:.2f} | {res.metadata['stats']['newton_iterations']} | "
+              f"{pair('joint_angle_1', 'joint_angle_2')} | {pair('tip_x', 'tip_y')} | "
+              f"{pair('root_moment_1', 'root_moment_2')} |")
+    REFERENCE_DIR.mkdir(exist_ok=True)
+    out = REFERENCE_DIR / f"settings_{case}.json"
+    out.write_text(json.dumps({"load": load, "rows": rows}, indent=1, default=str))
+    print(f"written {out}")
 
 
 def replay(case: str, elements: int = ELEMENTS, modes: int | None = MODES, dt: float = DT, t_end: float = T_END,

@@ -68,13 +68,14 @@ def test_compiled_newton_follows_the_python_iteration_with_every_effect(params):
     run = dict(elements=4, modes=4, kelvin_voigt=(2e-3, 4e-3), actuator_lag=(3e-3, 0.0), **EVERY_EFFECT)
     fast = simulate_two_link(params, (time, tau), 0.15, 1e-3, **run)
     arm_class = two_link_arm(params, 4, 4).__class__
-    saved = arm_class.newton_stages, arm_class.corrected_acceleration
+    saved = arm_class.newton_stages, arm_class.corrected_acceleration, arm_class.run_steps
     try:
         arm_class.newton_stages = lambda self, *args: None
         arm_class.corrected_acceleration = lambda self, *args: None
+        arm_class.run_steps = lambda self, *args: None
         slow = simulate_two_link(params, (time, tau), 0.15, 1e-3, **run)
     finally:
-        arm_class.newton_stages, arm_class.corrected_acceleration = saved
+        arm_class.newton_stages, arm_class.corrected_acceleration, arm_class.run_steps = saved
     assert fast.success and slow.success
     for name, bound in (("joint_angle_1", 1e-9), ("joint_angle_2", 1e-9), ("root_moment_1", 1e-6),
                         ("root_moment_2", 1e-6)):

@@ -110,18 +110,41 @@ def test_compiled_newton_follows_the_python_iteration(params):
     time, tau = slew_torques(params, 0.2, 1e-3)
     fast = simulate_two_link(params, (time, tau), 0.2, 1e-3, elements=4, modes=4)
     arm_class = two_link_arm(params, 4, 4).__class__
-    slow_method, slow_acc = arm_class.newton_stages, arm_class.corrected_acceleration
+    slow_method, slow_acc, slow_loop = arm_class.newton_stages, arm_class.corrected_acceleration, arm_class.run_steps
     try:
         arm_class.newton_stages = lambda self, *args: None
         arm_class.corrected_acceleration = lambda self, *args: None
+        arm_class.run_steps = lambda self, *args: None
         slow = simulate_two_link(params, (time, tau), 0.2, 1e-3, elements=4, modes=4)
     finally:
-        arm_class.newton_stages, arm_class.corrected_acceleration = slow_method, slow_acc
+        arm_class.newton_stages, arm_class.corrected_acceleration, arm_class.run_steps = slow_method, slow_acc, slow_loop
     assert fast.success and slow.success
     for name in ("joint_angle_1", "joint_angle_2"):
         np.testing.assert_allclose(fast.channels[name], slow.channels[name], rtol=0, atol=1e-9)
     for name in ("root_moment_1", "root_moment_2"):
         np.testing.assert_allclose(fast.channels[name], slow.channels[name], rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("effects", [{}, {"joint_coulomb": (0.05, 0.05), "joint_stiffness": (np.inf, 50.0)}],
+                         ids=["nominal", "coulomb-compliance"])
+def test_compiled_loop_takes_the_steps_of_the_python_loop(params, effects):
+    """GaussLegendre.run (the arm's compiled steps, handing back at each refactorization) and the Python loop of
+    GaussLegendre.step take the same steps: the same Newton iterations and factorizations, and states equal to
+    round-off (the update summed in another order: measured 1e-15 in q, 1e-12 in v, relative; bound 1e-10), the
+    accelerations to the tolerance of their corrections (1e-6 relative: measured 1e-10; bound 1e-7)."""
+    from flexsim.simulate.integrators.nonlinear import integrate
+    from flexsim.simulate.two_link_nonlinear import _input_function
+
+    time, tau = slew_torques(params, 0.3, 1e-3)
+    u, _ = _input_function((time, tau), 0.3, 1e-3)
+    arm = two_link_arm(params, 4, 4, **effects)
+    runs = [integrate(arm, u, np.zeros(arm.n), np.zeros(arm.n), 0.3, 1e-3, output_every=3, compiled=c)
+            for c in (True, False)]
+    for key in ("steps", "newton_iterations", "factorizations"):
+        assert runs[0]["stats"][key] == runs[1]["stats"][key], key
+    assert runs[0]["stats"]["factorizations"] > 5  # the run hands back and resumes
+    for key, bound in (("time", 1e-15), ("q", 1e-10), ("v", 1e-10), ("a", 1e-7)):
+        np.testing.assert_allclose(runs[0][key], runs[1][key], rtol=0, atol=bound * max(1.0, np.abs(runs[1][key]).max()))
 
 
 def test_tip_position_of_the_undeformed_arm_is_the_rigid_kinematics(params):

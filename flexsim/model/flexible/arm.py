@@ -395,6 +395,19 @@ class TwoLinkArm:
         return kernel.newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations, self.K, self.C,
                                     self._joints, self._kernel_args)
 
+    def run_steps(self, state, *steps):
+        """The integrator's steps while its factors are reused, compiled
+        (:func:`flexsim.model.flexible.kernel.run_steps`, for :meth:`GaussLegendre.run
+        <flexsim.simulate.integrators.nonlinear.GaussLegendre.run>`); None without the compiled kernel (and
+        ``run_steps(None)`` asks whether there is one)."""
+        if not self.compiled:
+            return None
+        if state is None:
+            return True
+        *head, Q_out, V_out, A_out, exact, row, counters = steps
+        return kernel.run_steps(state, *head, self.K, self.C, self._joints, self._kernel_args, Q_out, V_out, A_out,
+                                exact, row, counters)
+
     def corrected_acceleration(self, q, v, a, u, M_inv, tol, iterations):
         """Accelerations by corrections with an approximate inverse mass matrix, compiled
         (:func:`flexsim.model.flexible.kernel.acceleration`); None without the compiled kernel."""

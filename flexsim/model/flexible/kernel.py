@@ -303,3 +303,49 @@ def acceleration(q, v, a, tau, M_inv, tol, iterations, K, C, joints, args):
         if np.max(np.abs(da)) <= tol * max(1.0, np.max(np.abs(a))):
             return a, True
     return a, False
+
+
+@njit(cache=True, fastmath=True)
+def run_steps(state, k, steps, age, stage_inputs, node_inputs, h, c, A, A2, B, BA, J_inv, M_inv, tol, max_iterations,
+              reuse_iterations, reuse_steps, every, K, C, joints, args, Q_out, V_out, A_out, exact, row, counters):
+    """Steps of :class:`flexsim.simulate.integrators.nonlinear.GaussLegendre` compiled, from step ``k``, while the
+    factors may be reused: the predictor, :func:`newton_stages`, the update and, at every ``every``-th step and
+    the last, the exact accelerations by :func:`acceleration` into row ``row`` of the outputs.
+
+    ``state`` = (q, v, a, stage_a), updated in place. Returns (k, age, row, code, X): code 0 finished, 1 the
+    factors are ``reuse_steps`` old, 2 Newton took more than ``reuse_iterations`` iterations (X: its stage
+    accelerations, the step not taken), 3 Newton failed (the step not taken); the caller refactors and goes on
+    (:meth:`GaussLegendre.run`). ``exact[row]`` is False where the corrections of the accelerations did not
+    converge (the caller solves those afresh); counters[0] += Newton iterations."""
+    q, v, a, stage_a = state
+    n = q.size
+    X0 = np.empty((2, n))
+    while k < steps:
+        if age >= reuse_steps:
+            return k, age, row, 1, X0
+        slope = (stage_a[1] - stage_a[0]) / (c[1] - c[0])
+        for i in range(2):
+            X0[i] = stage_a[0] + slope * (1.0 + c[i] - c[0])
+        X, it, ok = newton_stages(q, v, X0, stage_inputs[k], h, c, A, A2, J_inv, tol, max_iterations, K, C, joints,
+                                  args)
+        counters[0] += it
+        if not ok:
+            return k, age, row, 3, X
+        if it > reuse_iterations:
+            return k, age, row, 2, X
+        for m in range(n):
+            q[m] = q[m] + h * v[m] + h * h * (BA[0] * X[0, m] + BA[1] * X[1, m])
+            v[m] = v[m] + h * (B[0] * X[0, m] + B[1] * X[1, m])
+            stage_a[0, m] = X[0, m]
+            stage_a[1, m] = X[1, m]
+            a[m] = X[0, m] + (X[1, m] - X[0, m]) / (c[1] - c[0]) * (1.0 - c[0])
+        k += 1
+        age += 1
+        if k % every == 0 or k == steps:
+            acc, converged = acceleration(q, v, a, node_inputs[k:k + 1], M_inv, 1e-6, 5, K, C, joints, args)
+            Q_out[row] = q
+            V_out[row] = v
+            A_out[row] = acc
+            exact[row] = converged
+            row += 1
+    return k, age, row, 0, X0

@@ -107,6 +107,11 @@ class GaussLegendre:
         self.stats = {"steps": 0, "newton_iterations": 0, "factorizations": 0, "mass_matrices": 0}
         self._lu = None
         self._age = 0
+        # the inputs at every step's stage times and at the step ends, in one vectorized call each (a call per
+        # step cost as much as a third of the compiled replay)
+        k = np.arange(steps)[:, None]
+        self._stage_inputs = np.asarray(inputs(((k + C[None, :]) * self.h).ravel()), dtype=float).reshape(steps, 2, -1)
+        self._node_inputs = np.asarray(inputs(np.arange(steps + 1) * self.h), dtype=float)
         self.a = self.acceleration(self.t, self.q, self.v)
         self._stage_a = np.vstack([self.a, self.a])
 
@@ -145,7 +150,8 @@ class GaussLegendre:
         residual is linear in a: they converge at the rate of the change of M since it was
         factored), else by a fresh M; ``tol`` bounds the last correction [m/s², rad/s²]
         relative to max |a|."""
-        u = self.inputs(np.array([t]))
+        k = int(round(t / self.h))
+        u = self._node_inputs[k:k + 1] if abs(k * self.h - t) <= 1e-12 * max(1.0, t) else self.inputs(np.array([t]))
         q1, v1 = q[None], v[None]
         if guess is not None and self._lu is not None:
             fast = getattr(self.system, "corrected_acceleration", None)
@@ -175,7 +181,7 @@ class GaussLegendre:
 
     def _solve_stages(self, X):
         h, q, v = self.h, self.q, self.v
-        u = self.inputs(self.t + C * h)
+        u = self._stage_inputs[self.k]
         fast = getattr(self.system, "newton_stages", None)
         out = fast(q, v, X, u, h, C, A, A2, self._J_inv, self.tol, self.max_iterations) if fast else None
         if out is not None:
@@ -199,25 +205,14 @@ class GaussLegendre:
             previous = change
         return X, self.max_iterations, False
 
-    # ----- the contract ----------------------------------------------------------------
-    def step(self) -> tuple[bool, str]:
-        """Advance one step h; returns (success, message)."""
-        if self.status != "running":
-            raise RuntimeError(f"the integrator is {self.status}; it cannot be stepped again")
-        h = self.h
-        if self._lu is None or self._age >= self.reuse_steps:
-            self._factor(self.q)
-        # predictor: the previous step's (linear) acceleration polynomial, extrapolated
+    def _predictor(self) -> np.ndarray:
+        """The previous step's (linear) acceleration polynomial, extrapolated to this step's stages."""
         slope = (self._stage_a[1] - self._stage_a[0]) / (C[1] - C[0])
-        X0 = self._stage_a[0] + slope * ((1.0 + C) - C[0])[:, None]
-        X, iterations, ok = self._solve_stages(X0)
-        if not ok or iterations > self.reuse_iterations:
-            self._factor(self.q)
-            if not ok:
-                X, iterations, ok = self._solve_stages(X0)
-        if not ok:
-            self.status = "failed"
-            return False, f"Newton did not converge at t = {self.t + h:.6g} s in {self.max_iterations} iterations"
+        return self._stage_a[0] + slope * ((1.0 + C) - C[0])[:, None]
+
+    def _accept(self, X) -> None:
+        """Take the step with the stage accelerations X."""
+        h = self.h
         self.q = self.q + h * self.v + h * h * (BA @ X)
         self.v = self.v + h * (B @ X)
         self._stage_a = X
@@ -229,11 +224,85 @@ class GaussLegendre:
         self.stats["steps"] += 1
         if self.k >= self.steps:
             self.status = "finished"
+
+    def _failure(self) -> str:
+        self.status = "failed"
+        return f"Newton did not converge at t = {self.t + self.h:.6g} s in {self.max_iterations} iterations"
+
+    # ----- the contract ----------------------------------------------------------------
+    def step(self) -> tuple[bool, str]:
+        """Advance one step h; returns (success, message)."""
+        if self.status != "running":
+            raise RuntimeError(f"the integrator is {self.status}; it cannot be stepped again")
+        if self._lu is None or self._age >= self.reuse_steps:
+            self._factor(self.q)
+        X0 = self._predictor()
+        X, iterations, ok = self._solve_stages(X0)
+        if not ok or iterations > self.reuse_iterations:
+            self._factor(self.q)
+            if not ok:
+                X, iterations, ok = self._solve_stages(X0)
+        if not ok:
+            return False, self._failure()
+        self._accept(X)
         return True, ""
+
+    def run(self, every: int, runner) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool, str]:
+        """Step to the end with the system's compiled steps ``runner`` (``system.run_steps``), the same steps and
+        factor decisions as :meth:`step` (the compiled loop hands back at each refactorization, a Newton that took
+        more than ``reuse_iterations`` or failed, and this finishes that step as :meth:`step` does), keeping
+        every ``every``-th step with its exact accelerations (:meth:`acceleration`).
+
+        Returns
+        -------
+        (time, q, v, a, success, message)
+        """
+        h, n = self.h, self.q.size
+        kept = np.array([0] + [k for k in range(1, self.steps + 1) if k % every == 0 or k == self.steps])
+        Q_out, V_out, A_out = (np.empty((kept.size, n)) for _ in range(3))
+        Q_out[0], V_out[0], A_out[0] = self.q, self.v, self.a
+        exact = np.ones(kept.size, dtype=bool)
+        counters = np.zeros(1, dtype=np.int64)
+        row, ok, message = 1, True, f"finished: {self.steps} steps of {h:g} s"
+        state = (self.q, self.v, self.a, self._stage_a)
+        while self.status == "running":
+            if self._lu is None or self._age >= self.reuse_steps:
+                self._factor(self.q)
+            state = tuple(np.ascontiguousarray(x, dtype=float).copy() for x in (self.q, self.v, self.a, self._stage_a))
+            k0 = self.k
+            k, age, row, code, X = runner(state, self.k, self.steps, self._age, self._stage_inputs, self._node_inputs,
+                                          h, C, A, A2, B, BA, self._J_inv, self._M_inv, self.tol, self.max_iterations,
+                                          self.reuse_iterations, self.reuse_steps, every, Q_out, V_out, A_out, exact,
+                                          row, counters)
+            self.q, self.v, self.a, self._stage_a = state
+            self.k, self._age, self.t = int(k), int(age), int(k) * h
+            self.stats["steps"] += int(k) - k0
+            if self.k >= self.steps:
+                self.status = "finished"
+                break
+            if code == 1:
+                continue
+            # a Newton that took too many iterations (code 2) or failed (code 3): the rest of step()
+            X0 = self._predictor()
+            self._factor(self.q)
+            if code == 3:
+                X, _, converged = self._solve_stages(X0)
+                if not converged:
+                    ok, message = False, self._failure()
+                    break
+            self._accept(np.array(X))
+            if self.k % every == 0 or self.status == "finished":
+                Q_out[row], V_out[row] = self.q, self.v
+                A_out[row] = self.acceleration(self.t, self.q, self.v, self.a)
+                row += 1
+        self.stats["newton_iterations"] += int(counters[0])
+        for r in np.flatnonzero(~exact[:row]):  # corrections that did not converge: solve afresh, as acceleration()
+            A_out[r] = self.acceleration(kept[r] * h, Q_out[r], V_out[r])
+        return kept[:row] * h, Q_out[:row], V_out[:row], A_out[:row], ok, message
 
 
 def integrate(system, inputs: InputFunction, q0, v0, t_end: float, h: float, output_every: int = 1,
-              exact_accelerations: bool = True, **options) -> dict:
+              exact_accelerations: bool = True, compiled: bool = True, **options) -> dict:
     """Step a system to ``t_end`` and collect the states every ``output_every`` steps.
 
     Parameters
@@ -245,6 +314,9 @@ def integrate(system, inputs: InputFunction, q0, v0, t_end: float, h: float, out
     exact_accelerations
         Recompute the accelerations at the kept steps from the equations of motion (else
         the collocation polynomial's, of order 2).
+    compiled
+        Step by the system's compiled loop where it has one (``system.run_steps``, :meth:`GaussLegendre.run`:
+        the same steps as :meth:`GaussLegendre.step`); False: one Python call per step.
     **options
         Passed to :class:`GaussLegendre`.
 
@@ -256,6 +328,11 @@ def integrate(system, inputs: InputFunction, q0, v0, t_end: float, h: float, out
     wall = _time.perf_counter()
     solver = GaussLegendre(system, inputs, q0, v0, t_end, h, **options)
     every = max(1, int(output_every))
+    runner = getattr(system, "run_steps", None) if exact_accelerations and compiled else None
+    if runner is not None and runner(None) is not None:
+        time, q, v, a, ok, message = solver.run(every, runner)
+        stats = dict(solver.stats, wall_time=_time.perf_counter() - wall)
+        return {"time": time, "q": q, "v": v, "a": a, "success": ok, "message": message, "stats": stats}
     times, qs, vs, accs = [0.0], [solver.q.copy()], [solver.v.copy()], [solver.a.copy()]
     ok, message = True, f"finished: {solver.steps} steps of {h:g} s"
     while solver.status == "running":
