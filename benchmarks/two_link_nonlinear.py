@@ -17,6 +17,9 @@ the extrapolation 2·y(EA) − y(EA/2) (``shared/notes/exudyn.md``, sec. c).
 with it: RMS errors of the channels, convergence under mode count and step
 refinement with observed orders, the energy balance of the free undamped arm,
 and the time of one replay as a ratio to exudyn's, measured in the same run.
+``timing --before REV`` runs the 4 s replay of a git revision (its source
+exported to a temporary directory) and of this source in child processes,
+interleaved, and reports CPU and wall medians, their ratio and the load.
 ``timing`` measures, in one process: the compile time of the numba kernels (in
 a child process with an empty cache), one 4 s replay with them, the same replay
 with the numpy form of the equations and the Python Newton loop, and exudyn's
@@ -59,7 +62,7 @@ CASES = {"slew": 0.0, "slew_multisine": 5e-3}
 T_END = 4.0
 SAMPLE = 1e-3
 #: the converged setting of our replay (the study below decides it)
-ELEMENTS, MODES, DT = 24, 12, 1e-3
+ELEMENTS, MODES, DT = 24, 14, 1e-3
 
 
 def params() -> dict[str, float]:
@@ -144,6 +147,9 @@ def main(argv=None) -> int:
                     help="elements/modes/tol, e.g. 24/12/1e-12")
     tm = sub.add_parser("timing", help="time one replay: compiled, numpy form, exudyn")
     tm.add_argument("--numpy-t-end", type=float, default=4.0)
+    tm.add_argument("--before", metavar="REV", help="instead: the 4 s replay of git revision REV (its defaults, "
+                    "24 elements, 12 modes, tol 1e-12) against this source's, in child processes, interleaved")
+    tm.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args(argv)
     if args.command == "reference":
         reference(args)
@@ -162,10 +168,91 @@ def _timed(run) -> tuple[float, float, object]:
     return time.perf_counter() - wall, time.process_time() - cpu, out
 
 
+#: a child process that replays the 4 s slew with the flexsim found first on sys.path and prints its times
+_CHILD = """
+import json, os, sys, time
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+import flexsim
+from flexsim.files import modelfile
+from flexsim.simulate.slew import slew_torques
+from flexsim.simulate.two_link_nonlinear import simulate_two_link
+assert flexsim.__file__.startswith(sys.argv[1]), flexsim.__file__
+p = dict(modelfile.load(sys.argv[2]).params)
+t, tau = slew_torques(p, 4.0, 1e-3)
+kw = json.loads(sys.argv[3])
+simulate_two_link(p, (t, tau), 0.01, 1e-3, **kw)  # load (or compile) the kernels
+w, c = time.perf_counter(), time.process_time()
+r = simulate_two_link(p, (t, tau), 4.0, 1e-3, **kw)
+w, c = time.perf_counter() - w, time.process_time() - c
+np.savez(sys.argv[4], **{k: r.channels[k] for k in ("joint_angle_1", "joint_angle_2", "tip_x", "tip_y",
+                                                     "root_moment_1", "root_moment_2")})
+print(json.dumps({"wall_s": w, "cpu_s": c, "stats": r.metadata["stats"]}))
+"""
+
+
+def timing_before_after(args) -> None:
+    """The 4 s replay of revision ``args.before`` (24 elements, 12 modes, tol 1e-12) and of this source (its
+    defaults, :class:`~flexsim.model.flexible.description.NonlinearTwoLink`), each in child processes with
+    one BLAS thread, interleaved ``args.repeat`` times; medians, the load, and the largest difference of the
+    outputs in noise units."""
+    import subprocess
+    import tempfile
+
+    from flexsim.model.flexible.description import NonlinearTwoLink
+
+    defaults = NonlinearTwoLink({})
+    after_kw = {"elements": defaults.elements, "modes": defaults.modes}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        old = tmp / "before"
+        old.mkdir()
+        archive = subprocess.run(["git", "archive", args.before, "flexsim"], cwd=ROOT, capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(old)], input=archive.stdout, check=True)
+        runs = {"before": (str(old), {"elements": 24, "modes": 12, "tol": 1e-12}), "after": (str(ROOT), after_kw)}
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+        out = {name: [] for name in runs}
+        load = [os.getloadavg()]
+        for i in range(args.repeat):
+            for name, (source, kw) in runs.items():
+                env["NUMBA_CACHE_DIR"] = str(tmp / f"cache_{name}") if name == "before" else env.get("NUMBA_CACHE_DIR", "")
+                if not env["NUMBA_CACHE_DIR"]:
+                    del env["NUMBA_CACHE_DIR"]
+                done = subprocess.run([sys.executable, "-c", _CHILD, source, str(ROOT / "models" / "damaren1998.toml"),
+                                       json.dumps(kw), str(tmp / f"{name}.npz")], cwd=tmp, env=env,
+                                      capture_output=True, text=True)
+                if done.returncode:
+                    raise SystemExit(f"{name}: {done.stderr.strip().splitlines()[-1]}")
+                out[name].append(json.loads(done.stdout.strip().splitlines()[-1]))
+        load.append(os.getloadavg())
+        y = {name: np.load(tmp / f"{name}.npz") for name in runs}
+        diff = {k: float(np.abs(y["after"][k] - y["before"][k]).max() / NOISE[k]) for k in NOISE}
+    report = {"load_average": load, "settings": {k: v[1] for k, v in runs.items()}, "runs": out,
+              "max_difference_noise_units": diff}
+    print(f"4 s replay of the slew at 1 kHz, {args.repeat} interleaved runs each; load average {load[0][0]:.1f} "
+          f"before, {load[1][0]:.1f} after")
+    for name, (source, kw) in runs.items():
+        cpu = np.median([r["cpu_s"] for r in out[name]])
+        wall = np.median([r["wall_s"] for r in out[name]])
+        label = args.before if name == "before" else "this source"
+        every = ", ".join(f"{r['cpu_s']:.2f}" for r in out[name])
+        print(f"  {name} ({label}, {kw}): CPU {cpu:.2f} s, wall {wall:.2f} s (median; all CPU {every}); "
+              f"{out[name][-1]['stats']}")
+    ratio = (np.median([r["cpu_s"] for r in out["before"]]) / np.median([r["cpu_s"] for r in out["after"]]),
+             np.median([r["wall_s"] for r in out["before"]]) / np.median([r["wall_s"] for r in out["after"]]))
+    print(f"  ratio before/after: {ratio[0]:.2f}x CPU, {ratio[1]:.2f}x wall; largest output difference "
+          + ", ".join(f"{k} {v:.3f}" for k, v in diff.items()) + " noise_std")
+    REFERENCE_DIR.mkdir(exist_ok=True)
+    (REFERENCE_DIR / "timing_before_after.json").write_text(json.dumps(report, indent=1, default=str))
+
+
 def timing(args) -> None:
     """Timings of one 4 s replay in this process (module docstring)."""
     import subprocess
     import tempfile
+
+    if args.before:
+        return timing_before_after(args)
 
     from flexsim.model.flexible.arm import TwoLinkArm
 

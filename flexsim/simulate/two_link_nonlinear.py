@@ -114,8 +114,8 @@ def lagged_inputs(time: np.ndarray, values: np.ndarray, lag) -> Callable[[np.nda
 
 
 def simulate_two_link(params: dict[str, float], torques: Torques, t_end: float, dt: float, elements: int = 24,
-                      modes: int | None = 12, terms: Terms = Terms(), kelvin_voigt=0.0,
-                      theta0=(0.0, 0.0), rates0=(0.0, 0.0), output_every: int = 1, tol: float = 1e-12,
+                      modes: int | None = 14, terms: Terms = Terms(), kelvin_voigt=0.0,
+                      theta0=(0.0, 0.0), rates0=(0.0, 0.0), output_every: int = 1, tol: float = 1e-11,
                       energy: bool = False, gravity: float = 0.0, joint_viscous=(0.0, 0.0),
                       joint_coulomb=(0.0, 0.0), coulomb_smoothing: float = 1e-2, joint_stiffness=(np.inf, np.inf),
                       actuator_lag=(0.0, 0.0)) -> Result:
@@ -145,7 +145,7 @@ def simulate_two_link(params: dict[str, float], torques: Torques, t_end: float, 
     output_every
         Keep every k-th step.
     tol
-        Newton tolerance on the coordinates [m, rad].
+        Newton tolerance on the coordinates [m, rad] (the defaults: docs/two_link_nonlinear.md, "Speed").
     energy
         Also return ``kinetic_energy`` and ``potential_energy`` [J] (strain, joint springs, gravity).
     gravity, joint_viscous, joint_coulomb, coulomb_smoothing, joint_stiffness, actuator_lag
@@ -238,7 +238,8 @@ def simulate_model(model: NonlinearTwoLink, time: np.ndarray, U: np.ndarray, out
                                    output_every=max(1, int(round(float(np.median(np.diff(time))) / dt))),
                                    gravity=model.gravity, joint_viscous=model.joint_viscous,
                                    joint_coulomb=model.joint_coulomb, coulomb_smoothing=model.coulomb_smoothing,
-                                   joint_stiffness=model.joint_stiffness, actuator_lag=model.actuator_lag)
+                                   joint_stiffness=model.joint_stiffness, actuator_lag=model.actuator_lag,
+                                   tol=model.tol)
     except ValueError as exc:
         raise FlexsimError(f"the nonlinear two-link replay: {exc}") from None
     if not result.success:

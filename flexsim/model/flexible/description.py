@@ -41,7 +41,12 @@ class NonlinearTwoLink:
     params
         The arm's parameters by dotted name (``link1.length`` ... ``rotor2.inertia``) [SI].
     elements, modes
-        Hermite elements of each link, component modes kept per link (None: every nodal DOF).
+        Hermite elements of each link, component modes kept per link (None: every nodal DOF). The defaults
+        (24, 14) replay the 4 s slew of ``models/damaren1998.toml`` at 1 kHz within 0.04 noise_std (RMS, joint
+        angles; 0.12 at most) of 32 elements and 16 modes (docs/two_link_nonlinear.md, "Speed").
+    tol
+        Newton tolerance of the integrator on the coordinates [m, rad] (1e-11: the outputs as at 1e-12 to
+        0.01 noise_std; 1e-10 leaves 1.5 noise_std in the joint angles).
     step
         Integrator step [s]; None: the sample interval of the record replayed (it must divide it).
     initial_angles
@@ -69,7 +74,7 @@ class NonlinearTwoLink:
 
     params: dict[str, float]
     elements: int = 24
-    modes: int | None = 12
+    modes: int | None = 14
     step: float | None = None
     initial_angles: tuple[float, float] | None = None
     gravity: float = 0.0
@@ -81,6 +86,7 @@ class NonlinearTwoLink:
     actuator_lag: tuple[float, float] = (0.0, 0.0)
     sensor_gain: dict[str, float] = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    tol: float = 1e-11
 
     #: arm kind key (``flexsim.model.arms``)
     arm = ARM
