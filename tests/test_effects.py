@@ -382,7 +382,7 @@ def test_two_link_linear_model_effects():
     rebuilt = apply_effects(linear, [{"name": "parameter:link2.EI", "value": 1.5}])
     assert rebuilt.info["configuration"] == linear.info["configuration"] and rebuilt.params["link2.EI"] == 1.5
     for name, decl in (("gravity", {"g": 1.0}), ("joint_compliance", {"k": 10.0}),
-                       ("joint_coulomb_friction", {"torque": 0.01}), ("kelvin_voigt_damping", {"c": 1e-3})):
+                       ("joint_coulomb_friction", {"torque": 0.01})):
         with pytest.raises(ModelFileError, match="needs the nonlinear two-link model"):
             apply_effects(linear, [{"name": name, **decl}])
         assert get_effect(name)().candidate_options(linear, []) == []

@@ -241,9 +241,13 @@ def test_compliant_joint_frequencies_are_the_linearized_model_with_a_rotor(param
 @pytest.mark.parametrize("c", [(4e-3, 0.0), (0.0, 4e-3)], ids=["link-1", "link-2"])
 def test_kelvin_voigt_per_link_small_motion_is_the_damped_linear_model(params, c):
     """Torque pulses of 1e-3 N m at θ̄ = (0.3, 1.0) with Kelvin-Voigt damping on one link: the nonlinear arm's
-    deviations equal those of the linear two-link model given the damping blockdiag(0, c_1 K_ee1, c_2 K_ee2)
-    (exact integrator) to 1e-3 of their peaks, as undamped (tests/test_two_link_nonlinear.py: the geometric
-    nonlinearity at this amplitude). The damping must change the response by more than 3 % of its peak."""
+    deviations equal those of the linear two-link model with the same effect (damping blockdiag(0, c_1 K_ee1,
+    c_2 K_ee2), root moments the elastic part; exact integrator) to 1e-3 of their peaks, as undamped
+    (tests/test_two_link_nonlinear.py: the geometric nonlinearity at this amplitude); the root moments read two
+    ways (the nonlinear arm subtracts c EI κ'(0) of the mesh, the linear model filters the reaction) to 1e-2:
+    they differ by the 4-element mesh's error of the root curvature in the viscous part (measured 2e-3; a wrong
+    sign of that part would leave its double, tens of per cent). The damping must change the response by more
+    than 3 % of its peak."""
     theta, t_end = (0.3, 1.0), 0.2
 
     def torque(t):
@@ -252,11 +256,8 @@ def test_kelvin_voigt_per_link_small_motion_is_the_damped_linear_model(params, c
         return 1e-3 * envelope * np.array([np.sin(2 * np.pi * 7.0 * t + 0.3), -np.sin(2 * np.pi * 11.0 * t + 0.3)])
 
     model = two_link.build(params, 4, theta)
-    C = np.zeros((model.n2, model.n2))
-    for j, dofs in enumerate(model.info["link_dofs"]):
-        C[np.ix_(dofs, dofs)] = c[j] * np.asarray(model.K)[np.ix_(dofs, dofs)]
-    from dataclasses import replace
-    damped = replace(model, C=C)
+    link = "1" if c[0] else "2"
+    damped = apply_effects(model, [{"name": "kelvin_voigt_damping", "c": max(c), "link": link}])
     sig = {"joint_torque_1": lambda t: torque(t)[0], "joint_torque_2": lambda t: torque(t)[1]}
     lin = driver.simulate(damped, sig, t_end, 1e-3, integrator="exact")
     undamped = driver.simulate(model, sig, t_end, 1e-3, integrator="exact")
@@ -265,12 +266,13 @@ def test_kelvin_voigt_per_link_small_motion_is_the_damped_linear_model(params, c
     tip0 = model.info["tip_position"]
     nonlin = {"joint_angle_1": res.channels["joint_angle_1"] - theta[0],
               "joint_angle_2": res.channels["joint_angle_2"] - theta[1],
-              "tip_x": res.channels["tip_x"] - tip0[0], "tip_y": res.channels["tip_y"] - tip0[1]}
+              "tip_x": res.channels["tip_x"] - tip0[0], "tip_y": res.channels["tip_y"] - tip0[1],
+              "root_moment_1": res.channels["root_moment_1"], "root_moment_2": res.channels["root_moment_2"]}
     changed = 0.0
     for name, y in nonlin.items():
         ref = lin.channels[name]
         peak = np.abs(ref).max()
-        assert np.abs(y - ref).max() < 1e-3 * peak, name
+        assert np.abs(y - ref).max() < (1e-2 if name.startswith("root") else 1e-3) * peak, name
         changed = max(changed, np.abs(ref - undamped.channels[name]).max() / peak)
     assert changed > 0.03, f"the damping changed the response by {changed:.3f} of its peak"
 

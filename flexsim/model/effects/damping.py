@@ -33,11 +33,12 @@ class KelvinVoigtDamping(Effect):
     reads that state: exact, with no differentiation of shape functions
     (shared/data/README.md, "root_moment ... lags it").
 
-    Two-link arm (nonlinear model only): the option ``link`` puts the damping on
-    link 1, link 2 or both alike (``"all"``, one c; the default); the damping
-    matrix is blockdiag(0, c_1 K_ee1, c_2 K_ee2) and ``root_moment_n`` reads the
-    elastic part EI κ(0), the clamp's reaction minus c_n EI κ'(0)
-    (``flexsim.model.flexible.arm``).
+    Two-link arm: the option ``link`` puts the damping on link 1, link 2 or both
+    alike (``"all"``, one c; the default); the damping matrix is blockdiag(0,
+    c_1 K_ee1, c_2 K_ee2) and ``root_moment_n`` reads the elastic part EI κ(0):
+    on the nonlinear model the clamp's reaction minus c_n EI κ'(0)
+    (``flexsim.model.flexible.arm``), on the linear one the state of
+    c m_el' = m − m_el driven by the reaction m, as for the single link.
     """
 
     name = "kelvin_voigt_damping"
@@ -70,7 +71,35 @@ class KelvinVoigtDamping(Effect):
     def candidate_options(self, model, outputs: list[str]) -> list[dict]:
         if model.arm != "two_link":
             return [{}]
-        return [{"link": link} for link in ("1", "2", "all")] if isinstance(model, NonlinearTwoLink) else []
+        return [{"link": link} for link in ("1", "2", "all")]
+
+    def _apply_linear_two_link(self, model: Model, c: float, link: str) -> Model:
+        """The linear two-link model (small motion about θ̄): c_n K_ee,n added to C on each damped link, and
+        root_moment_n, the clamp's reaction m (row θ_n of (M − rotor) a, the total moment EI (κ + c κ')),
+        replaced by its elastic part m_el, the state of c m_el' = m − m_el, as for the single link."""
+        links = (0, 1) if link == "all" else (int(link) - 1,)
+        C, K = dense(model.C), dense(model.K)
+        for i in links:
+            dofs = np.asarray(model.info["link_dofs"][i])
+            C[np.ix_(dofs, dofs)] += c * K[np.ix_(dofs, dofs)]
+        new = replace(model, C=C)
+        for i in links:
+            name = f"root_moment_{i + 1}"
+            if name not in new.channels:
+                continue
+            rows = channel_rows(new, name)
+            n1 = new.n1
+            A_rows = np.concatenate([rows["z"], [0.0]]) / c
+            A_rows[-1] = -1.0 / c
+            new = new.add_first_order_states(
+                [f"{name}_elastic"], A_rows[None, :], A_zq=rows["q"][None, :] / c, A_zv=rows["v"][None, :] / c,
+                A_za=rows["a"][None, :] / c, A_zmu=rows["mu"][None, :] / c, B_z=rows["r"][None, :] / c)
+            z = np.zeros(n1 + 1)
+            z[-1] = 1.0
+            new = new.with_channel(Channel(
+                name, new.channels[name].unit, z=z,
+                doc=f"elastic root moment of link {i + 1}: c m_el' = (the clamp's reaction) − m_el (Kelvin-Voigt)"))
+        return new
 
     def apply(self, model: Model, values: dict, context: EffectContext) -> Model:
         c = float(values["c"])
@@ -84,9 +113,7 @@ class KelvinVoigtDamping(Effect):
                 old[i] = c
             return replace(model, kelvin_voigt=tuple(old))
         if model.arm == "two_link":
-            raise PluginError(f"{self.name} on the two-link arm needs the nonlinear two-link model (flexsim.model."
-                              f"flexible.description.NonlinearTwoLink, replayed by simulate_model): the linear "
-                              f"model's root moments would need the elastic part of each link's root moment")
+            return self._apply_linear_two_link(model, c, link)
         if link != "all":
             raise PluginError(f"{self.name}: option link = {link!r} is for the two-link arm; the single link has one")
         K_beam = dense(model.info["beam_stiffness"])

@@ -7,8 +7,9 @@ in :mod:`flexsim.model.flexible.arm`). The joint effects take an option
 ``joint``: ``"1"``, ``"2"`` or ``"all"`` (both joints, one parameter shared by
 both); diagnose tries each as a separate candidate. On the linear two-link
 model (:mod:`flexsim.model.arms.two_link`, small motion about a configuration)
-only viscous friction is linear: the others raise a :class:`PluginError` that
-names the nonlinear model.
+viscous friction is linear (Kelvin-Voigt damping and the recalibrations apply
+there too); gravity, Coulomb friction and compliance raise a
+:class:`PluginError` that names the nonlinear model.
 """
 
 from __future__ import annotations

@@ -451,8 +451,8 @@ class TwoLinkArm:
         """End-effector position (x, y) [m] in the base frame, shape (b, 2)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         X, Y, *_ = self._tangent(q[:, 2:self.e2.stop] @ self.fine_dpsi.T)
-        Rx, Ry = np.split(self._integrate(np.concatenate([X, Y])), 2)
-        r = np.stack([Rx[:, [self.tip1, self.tip2]], Ry[:, [self.tip1, self.tip2]]], axis=-1)  # (b, tip, 2)
+        tips = self.integration[[self.tip1, self.tip2]].T  # (j, 2): the integral to each tip, the rows of C
+        r = np.stack([X @ tips, Y @ tips], axis=-1)  # (b, tip, 2)
         phi1 = q[:, self.e1] @ self.links[0].Phi
         return _rotate(q[:, 0], r[:, 0]) + _rotate(q[:, 0] + phi1 + q[:, 1], r[:, 1])
 
