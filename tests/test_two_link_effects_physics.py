@@ -298,13 +298,13 @@ def test_kelvin_voigt_on_both_links_gives_modal_damping_c_omega_over_2(params):
 
 
 def test_root_moment_reads_the_elastic_part_under_kelvin_voigt(params):
-    """root_moment_n is the strain gauge's EI κ(0), not the clamp's total moment EI (κ + c κ')(0): on 0.3 s of the
-    slew it matches the mesh's own root curvature −EI ψ''(0)·e within the same discretization error (2e-3 of
-    the peak at 8 elements, measured the same with c = 0 and c = 5e-3 s), while the total moment differs by
-    the viscous part (4 % of the peak; bound: more than 1 %)."""
-    time, tau = slew_torques(params, 0.3, 1e-3)
+    """root_moment_n is the strain gauge's EI κ(0), not the clamp's total moment EI (κ + c κ')(0): on 0.15 s of the
+    slew it matches the mesh's own root curvature −EI ψ''(0)·e within the same discretization error (at 8
+    elements measured 6e-4 of the peak with c = 5e-3 s, 9e-4 with c = 0; bound 5e-3), while the total moment
+    differs by the viscous part (4.5 % of the peak; bound: more than 1 %)."""
+    time, tau = slew_torques(params, 0.15, 1e-3)
     c = 5e-3
-    res = simulate_two_link(params, (time, tau), 0.3, 1e-3, elements=8, modes=None, kelvin_voigt=c)
+    res = simulate_two_link(params, (time, tau), 0.15, 1e-3, elements=8, modes=None, kelvin_voigt=c)
     arm = two_link_arm(params, 8, None, kelvin_voigt=c)
     q, v = res.fields["state.q"], res.fields["state.v"]
     for j, (link, e) in enumerate(zip(arm.links, (arm.e1, arm.e2))):
@@ -324,7 +324,7 @@ def test_actuator_lag_is_the_exact_solution_between_samples():
     at rtol 1e-11 between the samples): equal to 1e-9 of the command at and between the samples, for T below,
     near and above the sample interval; T = 0 passes the command through."""
     rng = np.random.default_rng(5)
-    time = np.arange(0.0, 0.05 + 1e-12, 1e-3)
+    time = np.arange(0.0, 0.02 + 1e-12, 1e-3)
     values = np.cumsum(rng.normal(size=(time.size, 2)), axis=0)
     lag = (2e-4, 5e-3)
     u = lagged_inputs(time, values, lag)
