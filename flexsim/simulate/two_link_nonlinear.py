@@ -265,6 +265,11 @@ def compile_kernels() -> None:
               "rotor1.mass": 0.0, "rotor2.mass": 0.0, "rotor1.inertia": 1e-3, "rotor2.inertia": 1e-3}
     time, tau = slew_torques(params, t_end=0.004, sample=1e-3)
     simulate_two_link(params, (time, tau), t_end=0.004, dt=1e-3, elements=4, modes=4)
+    # the compiled pieces the Python loop calls (GaussLegendre.run hands a step back to them when Newton needs more
+    # than its reuse iterations), so that the first such step of a replay does not compile them
+    arm = two_link_arm(params, 4, 4)
+    u, _ = _input_function((time, tau), 0.004, 1e-3)
+    integrate(arm, u, np.zeros(arm.n), np.zeros(arm.n), 0.004, 1e-3, compiled=False)
 
 
 if __name__ == "__main__":
