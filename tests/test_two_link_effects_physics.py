@@ -370,3 +370,31 @@ def test_simulate_model_says_what_is_wrong(params):
     time, tau = slew_torques(params, 0.01, 1e-3)
     with pytest.raises(FlexsimError, match="rotor1.inertia > 0"):
         simulate_model(model, time, tau, ["joint_angle_1"])
+
+
+def test_coulomb_newton_step_is_the_step_of_the_current_slopes(params):
+    """kernel.coulomb_newton_step turns the simplified Newton step of the factored matrix J_0 (Coulomb slopes of the
+    factorization) into that of J_0 + P D Pᵀ with the slopes at the current stage rates (Woodbury): equal to a
+    direct solve with that matrix to round-off (bound 1e-9 relative; the matrices are well conditioned)."""
+    from flexsim.simulate.integrators.nonlinear import A, C, A2
+
+    arm = two_link_arm(params, 2, 3, joint_coulomb=(0.05, 0.03), coulomb_smoothing=0.01,
+                       joint_stiffness=(np.inf, 40.0))
+    n, h = arm.n, 1e-3
+    rng = np.random.default_rng(11)
+    q, v = rng.normal(size=n) * 0.1, rng.normal(size=n) * 0.01
+    M, Kt = arm.mass_matrix(q), arm.tangent_stiffness(q)
+    C0 = arm.damping(v)  # records the slopes of the factorization
+    J0 = np.block([[(i == j) * M + h * A[i, j] * C0 + h * h * A2[i, j] * Kt for j in range(2)] for i in range(2)])
+    V = v + rng.normal(size=(2, n)) * 0.01  # stage rates near the reversal, slopes far from the factored ones
+    R = rng.normal(size=2 * n)
+    dX = -(la.inv(J0) @ R).reshape(2, n)
+    step = arm.newton_correction(V, dX, la.inv(J0), h, A)
+    J = J0.copy()
+    for i in range(2):
+        for j in range(2):
+            for k, d in enumerate(arm.drive):
+                x = V[i, d] / 0.01
+                J[i * n + d, j * n + d] += h * A[i, j] * (arm.joint_coulomb[k] / 0.01 / np.cosh(x) ** 2 - arm._slope0[k])
+    np.testing.assert_allclose(step.ravel(), -la.solve(J, R), rtol=0, atol=1e-9 * np.abs(step).max())
+    assert np.abs(step - dX).max() > 1e-3 * np.abs(dX).max()  # the correction matters here

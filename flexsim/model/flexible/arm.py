@@ -220,6 +220,8 @@ class TwoLinkArm:
                 self.K[np.ix_([j, r], [j, r])] += k * np.array([[1.0, -1.0], [-1.0, 1.0]])
         self._joints = (self.drive, self.rotor, np.array(props.rotor_inertia, dtype=float),
                         np.array(self.joint_coulomb, dtype=float), self.coulomb_smoothing)
+        #: the Coulomb slopes of the last :meth:`damping` (the integrator's factored matrix), for :meth:`newton_correction`
+        self._slope0 = np.zeros(2)
 
     # ----- pieces ------------------------------------------------------------------------
     def _integrate(self, g):
@@ -376,12 +378,22 @@ class TwoLinkArm:
         """The damping of the Newton matrix, shape (n, n): C (Kelvin-Voigt, viscous friction) and, at rates v,
         the slope T_c,n/ω_s sech²(θ_n'/ω_s) of each joint's Coulomb friction."""
         if v is None or not any(self.joint_coulomb):
+            self._slope0 = np.zeros(2)
             return self.C
         C = self.C.copy()
         x = np.asarray(v, dtype=float).reshape(-1)[self.drive] / self.coulomb_smoothing
         slope = np.asarray(self.joint_coulomb) / self.coulomb_smoothing / np.cosh(np.clip(x, -300, 300)) ** 2
         C[self.drive, self.drive] += slope
+        self._slope0 = slope
         return C
+
+    def newton_correction(self, V, dX, J_inv, h, A) -> np.ndarray:
+        """The integrator's simplified Newton step dX (s, n) at stage rates V made exact in the Coulomb slopes
+        (:func:`flexsim.model.flexible.kernel.coulomb_newton_step`; the Python loop and the compiled one call it)."""
+        if not any(self.joint_coulomb):
+            return dX
+        return kernel.coulomb_newton_step(np.ascontiguousarray(dX), np.ascontiguousarray(V), J_inv, h, A,
+                                          self._joints, self._slope0)
 
     def residual(self, q, v, a, tau) -> np.ndarray:
         """M(q) a + h(q, v) + ∂V_g/∂q + ∂U/∂q + C v + f_c(v) − B τ, shape (b, n); τ shape (b, 2) [N m]."""
@@ -393,7 +405,7 @@ class TwoLinkArm:
         if not self.compiled:
             return None
         return kernel.newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations, self.K, self.C,
-                                    self._joints, self._kernel_args)
+                                    self._joints, self._kernel_args, self._slope0)
 
     def run_steps(self, state, *steps):
         """The integrator's steps while its factors are reused, compiled
@@ -405,8 +417,8 @@ class TwoLinkArm:
         if state is None:
             return True
         *head, Q_out, V_out, A_out, exact, row, counters = steps
-        return kernel.run_steps(state, *head, self.K, self.C, self._joints, self._kernel_args, Q_out, V_out, A_out,
-                                exact, row, counters)
+        return kernel.run_steps(state, *head, self.K, self.C, self._joints, self._kernel_args, self._slope0, Q_out,
+                                V_out, A_out, exact, row, counters)
 
     def corrected_acceleration(self, q, v, a, u, M_inv, tol, iterations):
         """Accelerations by corrections with an approximate inverse mass matrix, compiled

@@ -256,7 +256,61 @@ def residual(q, v, a, tau, K, C, joints, args):
 
 
 @njit(cache=True, fastmath=True)
-def newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations, K, C, joints, args):
+def coulomb_newton_step(dX, V, J_inv, h, A, joints, slope0):
+    """The simplified Newton step dX = −J_0⁻¹ R (J_0: the factored matrix, Coulomb slopes ``slope0`` of the
+    factorization) turned into the step of the matrix with the Coulomb slopes at the current stage rates V:
+    J = J_0 + P D Pᵀ, P the drive coordinates of both stages, D[(i, n), (j, n)] = h a_ij (s_n(V_i) − s0_n),
+    s_n = T_c,n/ω_s sech²(θ_n'/ω_s), by the Woodbury identity (rank 4 at most):
+
+        −J⁻¹ R = dX − J_0⁻¹ P (I + D Pᵀ J_0⁻¹ P)⁻¹ D Pᵀ dX.
+
+    The slope of tanh changes from 0 to T_c/ω_s within a step where a joint reverses: frozen in the matrix, it
+    stalled the iteration there (a rotor-against-link mode has an inertia of J_r only)."""
+    drive, rotor, J_r, coulomb, smoothing = joints
+    s, n = dX.shape
+    idx = np.empty(2 * s, dtype=np.int64)
+    joint = np.empty(2 * s, dtype=np.int64)
+    stage = np.empty(2 * s, dtype=np.int64)
+    m = 0
+    for i in range(s):
+        for j in range(2):
+            if coulomb[j] != 0.0:
+                idx[m] = i * n + drive[j]
+                joint[m] = j
+                stage[m] = i
+                m += 1
+    if m == 0:
+        return dX
+    ds = np.empty(m)
+    for a in range(m):
+        x = V[stage[a], drive[joint[a]]] / smoothing
+        slope = 0.0 if abs(x) > 40.0 else coulomb[joint[a]] / smoothing / np.cosh(x) ** 2
+        ds[a] = slope - slope0[joint[a]]
+    D = np.zeros((m, m))
+    for a in range(m):
+        for b in range(m):
+            if joint[a] == joint[b]:
+                D[a, b] = ds[a] * h * A[stage[a], stage[b]]
+    y = dX.ravel().copy()
+    PJP = np.empty((m, m))
+    Dy = np.zeros(m)
+    for a in range(m):
+        for b in range(m):
+            PJP[a, b] = J_inv[idx[a], idx[b]]
+    for a in range(m):
+        for b in range(m):
+            Dy[a] += D[a, b] * y[idx[b]]
+    w = np.linalg.solve(np.eye(m) + D @ PJP, Dy)
+    for r in range(y.size):
+        acc = 0.0
+        for a in range(m):
+            acc += J_inv[r, idx[a]] * w[a]
+        y[r] -= acc
+    return y.reshape((s, n))
+
+
+@njit(cache=True, fastmath=True)
+def newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations, K, C, joints, args, slope0):
     """The simplified Newton iteration of :meth:`flexsim.simulate.integrators.nonlinear.GaussLegendre._solve_stages`
     (the same steps and stopping rule), compiled: returns the stage accelerations X (s, n), the
     iterations and whether it converged."""
@@ -273,7 +327,7 @@ def newton_stages(q, v, X, u, h, c, A, A2, J_inv, tol, max_iterations, K, C, joi
                 V[i, m] = v[m] + h * AX[i, m]
                 Q[i, m] = q[m] + h * c[i] * v[m] + h * h * A2X[i, m]
         R = residual(Q, V, X, u, K, C, joints, args)
-        dX = -(J_inv @ R.ravel()).reshape((s, n))
+        dX = coulomb_newton_step(-(J_inv @ R.ravel()).reshape((s, n)), V, J_inv, h, A, joints, slope0)
         X += dX
         change = 0.0
         for i in range(s):
@@ -307,7 +361,8 @@ def acceleration(q, v, a, tau, M_inv, tol, iterations, K, C, joints, args):
 
 @njit(cache=True, fastmath=True)
 def run_steps(state, k, steps, age, stage_inputs, node_inputs, h, c, A, A2, B, BA, J_inv, M_inv, tol, max_iterations,
-              reuse_iterations, reuse_steps, every, K, C, joints, args, Q_out, V_out, A_out, exact, row, counters):
+              reuse_iterations, reuse_steps, every, K, C, joints, args, slope0, Q_out, V_out, A_out, exact, row,
+              counters):
     """Steps of :class:`flexsim.simulate.integrators.nonlinear.GaussLegendre` compiled, from step ``k``, while the
     factors may be reused: the predictor, :func:`newton_stages`, the update and, at every ``every``-th step and
     the last, the exact accelerations by :func:`acceleration` into row ``row`` of the outputs.
@@ -327,7 +382,7 @@ def run_steps(state, k, steps, age, stage_inputs, node_inputs, h, c, A, A2, B, B
         for i in range(2):
             X0[i] = stage_a[0] + slope * (1.0 + c[i] - c[0])
         X, it, ok = newton_stages(q, v, X0, stage_inputs[k], h, c, A, A2, J_inv, tol, max_iterations, K, C, joints,
-                                  args)
+                                  args, slope0)
         counters[0] += it
         if not ok:
             return k, age, row, 3, X

@@ -19,7 +19,9 @@ order is not lost at the samples.
 The stage equations are solved by simplified Newton with the matrix
 I⊗M + h a⊗C + h² (a²)⊗K_t (M = M(q), K_t the tangent stiffness with the geometric stiffness of the
 inertia forces carried along the links, both at the step start; C the structural damping), the Coriolis and centrifugal terms
-left to the iteration: they contract it by about h |θ'| per iteration. Its inverse is reused over steps while Newton
+left to the iteration: they contract it by about h |θ'| per iteration. A system may correct each step for a
+part of its Jacobian that changes too fast to be frozen in the matrix (``newton_correction(V, dX, J_inv, h, A)``;
+the arm: the slope of its smooth Coulomb friction, by a low-rank update). Its inverse is reused over steps while Newton
 converges in at most ``reuse_iterations`` iterations (and at most
 ``reuse_steps`` steps), and is rebuilt otherwise.
 
@@ -188,11 +190,14 @@ class GaussLegendre:
             self.stats["newton_iterations"] += out[1]
             return out
         previous = np.inf
+        correction = getattr(self.system, "newton_correction", None)
         for it in range(1, self.max_iterations + 1):
             V = v + h * (A @ X)
             Q = q + h * C[:, None] * v + h * h * (A2 @ X)
             R = self.system.residual(Q, V, X, u)
             dX = -(self._J_inv @ R.ravel()).reshape(X.shape)
+            if correction is not None:
+                dX = correction(V, dX, self._J_inv, h, A)
             X = X + dX
             self.stats["newton_iterations"] += 1
             if not np.all(np.isfinite(X)):
