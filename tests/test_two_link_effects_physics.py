@@ -398,3 +398,19 @@ def test_coulomb_newton_step_is_the_step_of_the_current_slopes(params):
                 J[i * n + d, j * n + d] += h * A[i, j] * (arm.joint_coulomb[k] / 0.01 / np.cosh(x) ** 2 - arm._slope0[k])
     np.testing.assert_allclose(step.ravel(), -la.solve(J, R), rtol=0, atol=1e-9 * np.abs(step).max())
     assert np.abs(step - dX).max() > 1e-3 * np.abs(dX).max()  # the correction matters here
+
+
+def test_a_joint_reversal_under_coulomb_friction_is_stepped_through(params):
+    """Coulomb friction T_c = 0.05 N m, ω_s = 1e-3 rad/s, on 0.6 s of the slew: joint 2 reverses at t ≈ 0.49 s,
+    its rate crossing the whole tanh core within one step of 1 ms, where Newton from the predictor cycles; the step
+    is taken as sub-steps (GaussLegendre._subdivided) and the run finishes, close to a run at h/4 everywhere
+    (measured 1.9e-6 rad, 3e-5 N m: the reversal resolved 4 times finer; bounds 1e-5 rad, 3e-4 N m)."""
+    time, tau = slew_torques(params, 0.6, 1e-3)
+    run = dict(elements=4, modes=4, joint_coulomb=(0.05, 0.05), coulomb_smoothing=1e-3)
+    res = simulate_two_link(params, (time, tau), 0.6, 1e-3, **run)
+    assert res.success, res.message
+    assert res.metadata["stats"].get("subdivided_steps", 0) >= 1
+    fine = simulate_two_link(params, (time, tau), 0.6, 2.5e-4, output_every=4, **run)
+    for name, bound in (("joint_angle_1", 1e-5), ("joint_angle_2", 1e-5), ("root_moment_1", 3e-4),
+                        ("root_moment_2", 3e-4)):
+        assert np.abs(res.channels[name] - fine.channels[name]).max() < bound, name

@@ -77,6 +77,9 @@ class GaussLegendre:
         Newton iterations per attempt; a failed attempt is retried once with fresh factors.
     reuse_iterations, reuse_steps
         Factor reuse (module docstring).
+    subdivisions
+        A step whose Newton fails (also with fresh factors) is taken as :attr:`parts` steps of h/parts, each
+        subdivided again if it fails, down to this many levels (5: h/1024); 0: the run fails there.
 
     Attributes
     ----------
@@ -93,8 +96,13 @@ class GaussLegendre:
     order = 4
     stages = 2
 
+    #: a step whose Newton fails is retried as this many steps of h/parts, recursively to ``subdivisions`` levels
+    parts = 4
+
     def __init__(self, system, inputs: InputFunction, q0, v0, t_end: float, h: float, tol: float = 1e-12,
-                 max_iterations: int = 12, reuse_iterations: int = 6, reuse_steps: int = 20) -> None:
+                 max_iterations: int = 12, reuse_iterations: int = 6, reuse_steps: int = 20,
+                 subdivisions: int = 5) -> None:
+        self.subdivisions = int(subdivisions)
         steps = int(round(t_end / h))
         if steps < 1 or abs(steps * h - t_end) > 1e-9 * max(1.0, t_end):
             raise ValueError(f"step h = {h!r} s must divide t_end = {t_end!r} s into whole steps")
@@ -230,6 +238,38 @@ class GaussLegendre:
         if self.k >= self.steps:
             self.status = "finished"
 
+    def _subdivided(self) -> bool:
+        """Take the step h as :attr:`parts` steps of h/parts (each subdivided again if its Newton fails, down to
+        ``subdivisions`` levels): where the solution turns within a step faster than Newton can follow from the
+        predictor (a joint's rate through the core of its smooth Coulomb law). The step still ends on the samples.
+        False if that fails too."""
+        if self.subdivisions < 1:
+            return False
+        t0 = self.t
+        try:
+            sub = GaussLegendre(self.system, lambda t: self.inputs(t0 + np.asarray(t, dtype=float)), self.q, self.v,
+                                self.h, self.h / self.parts, tol=self.tol * self.parts ** -2,
+                                max_iterations=self.max_iterations, reuse_iterations=self.reuse_iterations,
+                                reuse_steps=self.reuse_steps, subdivisions=self.subdivisions - 1)
+        except (ValueError, np.linalg.LinAlgError):
+            return False
+        while sub.status == "running":
+            if not sub.step()[0]:
+                return False
+        for key in ("newton_iterations", "factorizations", "mass_matrices"):
+            self.stats[key] += sub.stats[key]
+        self.stats["subdivided_steps"] = self.stats.get("subdivided_steps", 0) + 1
+        self._lu = None  # the factors of this step's h are stale, and the system's recorded slopes are the sub-steps'
+        self.q, self.v, self.a = sub.q, sub.v, sub.a
+        self._stage_a = np.vstack([sub.a, sub.a])
+        self.k += 1
+        self.t = self.k * self.h
+        self._age = 0
+        self.stats["steps"] += 1
+        if self.k >= self.steps:
+            self.status = "finished"
+        return True
+
     def _failure(self) -> str:
         self.status = "failed"
         return f"Newton did not converge at t = {self.t + self.h:.6g} s in {self.max_iterations} iterations"
@@ -248,6 +288,8 @@ class GaussLegendre:
             if not ok:
                 X, iterations, ok = self._solve_stages(X0)
         if not ok:
+            if self._subdivided():
+                return True, ""
             return False, self._failure()
         self._accept(X)
         return True, ""
@@ -293,9 +335,12 @@ class GaussLegendre:
             if code == 3:
                 X, _, converged = self._solve_stages(X0)
                 if not converged:
-                    ok, message = False, self._failure()
-                    break
-            self._accept(np.array(X))
+                    if not self._subdivided():
+                        ok, message = False, self._failure()
+                        break
+                    X = None
+            if X is not None:
+                self._accept(np.array(X))
             if self.k % every == 0 or self.status == "finished":
                 Q_out[row], V_out[row] = self.q, self.v
                 A_out[row] = self.acceleration(self.t, self.q, self.v, self.a)
