@@ -125,12 +125,12 @@ def test_energy_with_gravity_and_joint_springs_is_conserved(params):
     potential (strain, the joint springs, Σ m g y) stays constant after the pulses, as without the effects
     (tests/test_two_link_nonlinear.py: 5.6e-8 there). Bound 1e-6; the potential must change by more than 10 % of
     the total (so the check sees it). (With k = 20 N m/rad at joint 1 the arm falls faster and the simplified
-    Newton, whose matrix leaves out the velocity terms, needs more than its 12 iterations for tol = 1e-13 at
-    t = 0.275 s; at h = 0.25 ms it finishes.)"""
+    Newton, whose matrix leaves out the velocity terms, needs more than its 12 iterations for tol = 1e-13 from
+    t = 0.275 s on: 46 of the 500 steps are subdivided; the stiffer springs keep this check on whole steps.)"""
     t, tau = pulses()
     res = simulate_two_link(params, (t, tau), 0.5, 1e-3, elements=4, modes=6, theta0=(0.0, np.pi / 2), energy=True,
                             output_every=10, tol=1e-13, gravity=9.81, joint_stiffness=(200.0, 300.0))
-    assert res.success, res.message
+    assert res.success and "subdivided_steps" not in res.metadata["stats"], res.message
     free = res.time >= 0.1
     E = (res.channels["kinetic_energy"] + res.channels["potential_energy"])[free]
     assert np.ptp(res.channels["potential_energy"][free]) > 0.1 * abs(E[0])
