@@ -120,13 +120,15 @@ def test_ctrl_c_leaves_no_complete_archive(tmp_path):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
         [sys.executable, "-m", "flexsim.cli", "run", str(path), "-o", str(out),
-         "--set", "solver.t_end=200.0", "--set", "solver.dt=1e-4", "--set", "mesh.elements=16"],
+         "--set", "solver.t_end=2000.0", "--set", "solver.dt=1e-4", "--set", "mesh.elements=16",
+         "--set", "outputs.every=100"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tmp_path,
     )
     # wait for the run's first progress line (it is then stepping, past the imports), not for a fixed time:
     # on a loaded machine the imports alone can take longer than any fixed sleep
+    # (2e7 steps, about 100 s on this machine: the first line comes at a few per cent, however loaded the machine)
     first = proc.stderr.readline()
-    assert b"%" in first and proc.poll() is None, first + proc.communicate()[1]
+    assert b"%" in first and b"100.0 %" not in first and proc.poll() is None, first + proc.communicate()[1]
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     err = first + err
