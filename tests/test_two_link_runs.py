@@ -80,6 +80,8 @@ def mu_tip_runs():
         for dt in steps:
             rs = resolved(MU_TIP, {"controller.duration": 2.0, "solver.t_end": 0.2, "solver.dt": dt, "mesh.elements": 2,
                                    "outputs.every": int(round(1e-2 / dt))}, coupling)
+            # Newton far below the step's error (the default 1e-11 would flatten the order at the finest step)
+            rs = replace(rs, backend_options=replace(rs.backend_options, tol=1e-13))
             result = runner.execute(rs)
             assert result.success, result.message
             runs[coupling, dt] = result

@@ -53,6 +53,7 @@ import numpy as np
 from flexsim import __version__
 from flexsim.errors import IntegrationError, PluginError, ScenarioError, did_you_mean, located
 from flexsim.model.flexible.arm import TwoLinkArm, two_link_arm
+from flexsim.model.flexible.description import NonlinearTwoLink
 from flexsim.result import CHANNEL_UNITS, Result
 from flexsim.simulate.integrators.nonlinear import GaussLegendre
 
@@ -85,8 +86,8 @@ class NonlinearOptions:
     modes: int = DEFAULT_MODES
     #: ``"implicit"`` or ``"sampled"`` (module docstring)
     coupling: str = "implicit"
-    #: Newton tolerance on the coordinates [m, rad] (:class:`GaussLegendre`)
-    tol: float = 1e-12
+    #: Newton tolerance on the coordinates [m, rad] (:class:`GaussLegendre`), the arm's one default
+    tol: float = NonlinearTwoLink.tol
     #: initial joint angles (θ1, θ2) [rad], at rest and undeformed
     configuration: tuple[float, float] = (0.0, 0.0)
 
@@ -299,8 +300,8 @@ class ClosedLoopArm:
     def geometric_stiffness(self, q, v, a):
         return self.arm.geometric_stiffness(q, v, a)
 
-    def damping(self):
-        return self.arm.damping()
+    def damping(self, v=None):
+        return self.arm.damping(v)
 
     def residual(self, q, v, a, u):
         q, v = np.atleast_2d(q), np.atleast_2d(v)
@@ -369,7 +370,7 @@ def simulate(params: Mapping[str, float], controller, signals: Mapping[str, Call
     else:
         system, inputs, called = ClosedLoopArm(arm, law), _times, "stage equations (implicit)"
     try:
-        solver = GaussLegendre(system, inputs, q0, v0, t_end, dt, tol=options.tol)
+        solver = GaussLegendre(system, inputs, q0, v0, t_end, dt, tol=options.tol, live_inputs=sampled)
     except ValueError as exc:
         raise IntegrationError(str(exc)) from None
     every = max(1, int(output_every))

@@ -224,7 +224,12 @@ def _every(sample: float, dt: float) -> int:
     return every
 
 
-def slew_run(params: dict, t_end: float = 1.0, sample: float = 1e-2) -> NonlinearRun:
+#: Newton tolerance of the runs of a refinement study [m, rad]: far below the discretization errors it measures
+#: (the replays' default, 1e-11, leaves ~4e-10 at the finest steps and would flatten the observed orders there)
+STUDY_TOL = 1e-13
+
+
+def slew_run(params: dict, t_end: float = 1.0, sample: float = 1e-2, tol: float = STUDY_TOL) -> NonlinearRun:
     """Runs of the open-loop 90° slew of :mod:`flexsim.simulate.slew` (torques sampled at 1 kHz, held linearly),
     sampled every ``sample`` [s]: the input of the study on a model file."""
     from flexsim.simulate.slew import slew_torques
@@ -234,12 +239,12 @@ def slew_run(params: dict, t_end: float = 1.0, sample: float = 1e-2) -> Nonlinea
 
     def run(elements: int, modes: int, dt: float):
         return simulate_two_link(params, (time, tau), t_end, dt, elements=elements, modes=modes,
-                                 output_every=_every(sample, dt))
+                                 output_every=_every(sample, dt), tol=tol)
 
     return run
 
 
-def scenario_run(resolved, t_end: float | None = None, sample: float = 1e-2) -> NonlinearRun:
+def scenario_run(resolved, t_end: float | None = None, sample: float = 1e-2, tol: float = STUDY_TOL) -> NonlinearRun:
     """Runs of a resolved scenario of the nonlinear two-link arm (its controller, signals and start), to
     ``t_end`` (default the scenario's), sampled every ``sample`` [s]."""
     from dataclasses import replace
@@ -252,7 +257,7 @@ def scenario_run(resolved, t_end: float | None = None, sample: float = 1e-2) -> 
     t_end = float(t_end or resolved.t_end)
 
     def run(elements: int, modes: int, dt: float):
-        options = replace(resolved.backend_options, elements=elements, modes=modes)
+        options = replace(resolved.backend_options, elements=elements, modes=modes, tol=tol)
         return two_link_run.simulate(resolved.params, resolved.controller, resolved.signals, t_end, dt, options,
                                      output_every=_every(sample, dt))
 

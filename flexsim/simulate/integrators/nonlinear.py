@@ -80,6 +80,9 @@ class GaussLegendre:
     subdivisions
         A step whose Newton fails (also with fresh factors) is taken as :attr:`parts` steps of h/parts, each
         subdivided again if it fails, down to this many levels (5: h/1024); 0: the run fails there.
+    live_inputs
+        Ask ``inputs`` at each step (for inputs the caller changes during the run, e.g. a sampled controller's
+        held output) instead of once for the whole run; the compiled loop (:meth:`run`) needs them fixed.
 
     Attributes
     ----------
@@ -101,7 +104,7 @@ class GaussLegendre:
 
     def __init__(self, system, inputs: InputFunction, q0, v0, t_end: float, h: float, tol: float = 1e-12,
                  max_iterations: int = 12, reuse_iterations: int = 6, reuse_steps: int = 20,
-                 subdivisions: int = 5) -> None:
+                 subdivisions: int = 5, live_inputs: bool = False) -> None:
         self.subdivisions = int(subdivisions)
         steps = int(round(t_end / h))
         if steps < 1 or abs(steps * h - t_end) > 1e-9 * max(1.0, t_end):
@@ -119,9 +122,16 @@ class GaussLegendre:
         self._age = 0
         # the inputs at every step's stage times and at the step ends, in one vectorized call each (a call per
         # step cost as much as a third of the compiled replay)
-        k = np.arange(steps)[:, None]
-        self._stage_inputs = np.asarray(inputs(((k + C[None, :]) * self.h).ravel()), dtype=float).reshape(steps, 2, -1)
-        self._node_inputs = np.asarray(inputs(np.arange(steps + 1) * self.h), dtype=float)
+        # step cost as much as a third of the compiled replay); ``live_inputs``: asked at each step instead, for
+        # inputs the caller changes as the run goes (a sampled controller holding its output over a step)
+        self.live_inputs = bool(live_inputs)
+        if self.live_inputs:
+            self._stage_inputs = self._node_inputs = None
+        else:
+            k = np.arange(steps)[:, None]
+            self._stage_inputs = np.asarray(inputs(((k + C[None, :]) * self.h).ravel()),
+                                            dtype=float).reshape(steps, 2, -1)
+            self._node_inputs = np.asarray(inputs(np.arange(steps + 1) * self.h), dtype=float)
         self.a = self.acceleration(self.t, self.q, self.v)
         self._stage_a = np.vstack([self.a, self.a])
 
@@ -161,7 +171,8 @@ class GaussLegendre:
         factored), else by a fresh M; ``tol`` bounds the last correction [m/s², rad/s²]
         relative to max |a|."""
         k = int(round(t / self.h))
-        u = self._node_inputs[k:k + 1] if abs(k * self.h - t) <= 1e-12 * max(1.0, t) else self.inputs(np.array([t]))
+        u = (self._node_inputs[k:k + 1] if self._node_inputs is not None and abs(k * self.h - t) <= 1e-12 * max(1.0, t)
+             else self.inputs(np.array([t])))
         q1, v1 = q[None], v[None]
         if guess is not None and self._lu is not None:
             fast = getattr(self.system, "corrected_acceleration", None)
@@ -191,7 +202,8 @@ class GaussLegendre:
 
     def _solve_stages(self, X):
         h, q, v = self.h, self.q, self.v
-        u = self._stage_inputs[self.k]
+        u = (self._stage_inputs[self.k] if self._stage_inputs is not None
+             else np.asarray(self.inputs((self.k + C) * self.h), dtype=float))
         fast = getattr(self.system, "newton_stages", None)
         out = fast(q, v, X, u, h, C, A, A2, self._J_inv, self.tol, self.max_iterations) if fast else None
         if out is not None:
@@ -304,6 +316,8 @@ class GaussLegendre:
         -------
         (time, q, v, a, success, message)
         """
+        if self.live_inputs:
+            raise ValueError("the compiled loop steps fixed inputs; step by step() with live_inputs")
         h, n = self.h, self.q.size
         kept = np.array([0] + [k for k in range(1, self.steps + 1) if k % every == 0 or k == self.steps])
         Q_out, V_out, A_out = (np.empty((kept.size, n)) for _ in range(3))
