@@ -10,7 +10,8 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
-	$(VENV)/bin/python -m flexsim.simulate.two_link_nonlinear  # compile the nonlinear arm's numba kernels once
+	$(VENV)/bin/python -m flexsim.simulate.two_link_nonlinear  # compile the numba kernels once: the nonlinear arm
+	$(VENV)/bin/python -m flexsim.simulate.nonlinear_kernel  # and the friction replay
 	touch $(STAMP)
 
 venv: $(STAMP)

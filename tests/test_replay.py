@@ -146,6 +146,25 @@ def test_nonlinear_replay_converges():
         assert rms(res.channels[n][::40] - ref[n]) <= 2e-3 * rms(ref[n])
 
 
+@pytest.mark.parametrize("hold", ["linear", "zero_order"])
+def test_compiled_friction_replay_takes_the_python_steps(hold, monkeypatch):
+    """The compiled replay of the tanh friction law (flexsim.simulate.nonlinear_kernel) takes the same sub-steps
+    as the Python stepper (equal counts: the same decisions) and gives the same outputs to round-off. Tolerance
+    1e-9 of each channel's peak: the two sum the step map's products in different orders, and the contact force
+    is a difference of states about 1e3 times larger than itself at this mesh (measured 5e-9 on the example's
+    32-element arm, 1e-11 here)."""
+    from flexsim.model.effects.hub import CoulombTorque
+
+    model = apply_effects(arm(4), [{"name": "hub_coulomb_friction", "torque": 0.05, "smoothing": 1e-3}])
+    t = np.arange(0.0, 0.3 + 1e-12, 1e-3)
+    U = torque(t)[:, None]
+    compiled, how = simulate_outputs(model, t, U, OUTPUTS, hold=hold)
+    monkeypatch.setattr(CoulombTorque, "compiled_law", None)
+    python, how_python = simulate_outputs(model, t, U, OUTPUTS, hold=hold)
+    assert how["substeps_taken"] == how_python["substeps_taken"] > t.size  # intervals were bisected
+    np.testing.assert_allclose(compiled, python, rtol=0, atol=1e-9 * np.abs(python).max(axis=0).min())
+
+
 def test_example_residuals(shared):
     """shared/data/README.md: nominal residual 2.4e-2 / 209, 0.20 / 97, 5.7e-2 / 25; with Kelvin-Voigt
     c = 2.5e-3 s at the noise (1.00-1.02 noise_std); 40 elements, as the README says."""

@@ -208,9 +208,32 @@ def nonlinear_response(ss: StateSpace, time: np.ndarray, U: np.ndarray, x0: np.n
     stepper = _NonlinearStepper(ss, h, hold, substeps, change, tol)
     x = np.asarray(x0, dtype=float).copy()
     f = _force_eval(ss, time[0], ss.E @ x)[0]  # the forces do not depend on the accelerations
+    if stepper.fast and getattr(stepper.force, "compiled_law", None) == "tanh":
+        return _compiled_response(stepper, ss, np.asarray(U, dtype=float), x, float(f[0]))
     Y[0] = ss.C @ x + ss.D @ U[0] + ss.D_f @ f
     for k in range(n - 1):
         x, f = stepper.interval(x, f, time[k], h, U[k], U[k + 1])
         Y[k + 1] = ss.C @ x + ss.D @ U[k + 1] + ss.D_f @ f
     return Y, stepper.substeps
 
+
+
+def _compiled_response(stepper: _NonlinearStepper, ss: StateSpace, U: np.ndarray, x0: np.ndarray,
+                       f0: float) -> tuple[np.ndarray, int]:
+    """:func:`nonlinear_response` of one tanh friction force by the compiled stepper
+    (:mod:`flexsim.simulate.nonlinear_kernel`): the same steps and decisions, as loops."""
+    from flexsim.simulate import nonlinear_kernel
+
+    levels = stepper.fast_levels
+    Ms = np.ascontiguousarray(np.stack([lev[0] for lev in levels]))
+    GF1 = np.ascontiguousarray(np.stack([lev[1] for lev in levels]))
+    EV = np.ascontiguousarray(np.stack([lev[2] for lev in levels]))
+    PV = np.array([lev[3] for lev in levels])
+    force = stepper.force
+    rate_scale = float(stepper.rate_scale[0]) if stepper.rate_scale is not None else -1.0
+    Y, count = nonlinear_kernel.replay(
+        Ms, GF1, EV, PV, np.ascontiguousarray(ss.C, dtype=float), np.ascontiguousarray(ss.D, dtype=float),
+        np.ascontiguousarray(ss.D_f[:, 0], dtype=float), np.ascontiguousarray(U), x0, f0, stepper.depth,
+        stepper.hold == "linear", stepper.change, stepper.tol, rate_scale, float(force.torque), float(force.smoothing))
+    stepper.substeps = int(count)
+    return Y, int(count)

@@ -46,6 +46,9 @@ class CoulombTorque:
     and, on its own DOF, as ``local(t, q_d, v_d)`` (the exact replay uses that).
     """
 
+    #: the replay steps this law compiled (:mod:`flexsim.simulate.nonlinear_kernel`: −T tanh(v/v_s), no time)
+    compiled_law = "tanh"
+
     def __init__(self, dof: int, n2: int, torque: float, smoothing: float) -> None:
         self.dof = int(dof)
         self.n2 = int(n2)
