@@ -38,7 +38,32 @@ def add_parser(sub) -> None:
                    help="do not refine the mesh to convergence (only report the check against the doubled mesh)")
     p.add_argument("--no-modes", action="store_true", help="skip the identification of natural frequencies")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    add_two_link_options(p)
     p.set_defaults(func=run)
+
+
+def add_two_link_options(p) -> None:
+    """The two-link options of compare and diagnose (docs/diagnose.md, "Two-link arm at large motion")."""
+    p.add_argument("--two-link-model", choices=("auto", "linear", "nonlinear"), default="auto",
+                   help="two-link records: replay by the model linearized about the measured configuration or by "
+                        "the nonlinear arm at large motion; auto (default) chooses from the joint excursion")
+    p.add_argument("--initial-angles", metavar="THETA1,THETA2",
+                   help="two-link records, nonlinear model: the joint angles at t = 0 [rad] when known exactly "
+                        "(default: as stated in the file's description, else estimated from the record)")
+
+
+def two_link_options(args) -> dict:
+    """Keywords of compare_spec and diagnose from the two-link options (FlexsimError on a malformed value)."""
+    angles = None
+    text = getattr(args, "initial_angles", None)
+    if text:
+        try:
+            angles = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            angles = ()
+        if len(angles) != 2:
+            raise FlexsimError(f"--initial-angles {text!r}: give two angles in rad, e.g. --initial-angles 0,0.5")
+    return {"two_link_model": getattr(args, "two_link_model", "auto") or "auto", "initial_angles": angles}
 
 
 class Progress:
@@ -94,6 +119,10 @@ def text_summary(comparison) -> str:
                          f"{r['data_frequency_hz']:9.4g} {r['data_damping_ratio']:7.3g}{flag}")
     if comparison.convergence is not None:
         lines.append(f"  {comparison.convergence.describe()}")
+    if comparison.large_motion:
+        from flexsim.judge.large_motion import lines_of
+
+        lines.extend(f"  {line}" for line in lines_of(comparison.large_motion))
     if comparison.skipped:
         lines.append(f"  not compared (no model channel): {', '.join(comparison.skipped)}")
     return "\n".join(lines)
@@ -115,7 +144,8 @@ def run(args) -> int:
 
     progress = Progress(enabled=not args.quiet)
     spec, meas = load_inputs(args)
-    comparison, _ = compare_spec(spec, meas, refine=not args.no_refine, modes=not args.no_modes, progress=progress)
+    comparison, _ = compare_spec(spec, meas, refine=not args.no_refine, modes=not args.no_modes, progress=progress,
+                                 **two_link_options(args))
     if args.output:
         out = Path(args.output)
         entries, archive = record_history(comparison, spec, args.measurement, out, "compare")

@@ -4,7 +4,11 @@ For every output channel of the measurement the residual is judged against
 the sensor noise (``flexsim.judge.residuals``: error in noise units, failing
 time windows and frequency bands, whiteness), the model's modes are put
 beside the modes identified from the data (``flexsim.judge.modes``), and the
-replay's mesh convergence is recorded (``flexsim.judge.refine``).
+replay's mesh convergence is recorded (``flexsim.judge.refine``). A
+two-link record is replayed by the model its motion needs
+(``flexsim.judge.large_motion``: linearized about the measured configuration,
+or the nonlinear arm from estimated initial angles), and the comparison says
+which.
 """
 
 from __future__ import annotations
@@ -18,12 +22,17 @@ import numpy as np
 from flexsim.errors import FlexsimError
 from flexsim.judge.configuration import with_measured_configuration
 from flexsim.files import modelfile
+from flexsim.judge import large_motion
 from flexsim.judge.modes import mode_table
 from flexsim.judge.refine import Convergence, converged_replay
 from flexsim.judge.residuals import NOISE_MATCH, ChannelComparison, channel_comparison
 from flexsim.model.form import Model
 from flexsim.pool import blas_threads
 from flexsim.result import Result
+
+
+#: finest mesh per link the nonlinear two-link replay is refined to (64 elements, 24 modes: minutes per replay)
+NONLINEAR_MAX_ELEMENTS = 64
 
 
 def finite_json(obj):
@@ -65,6 +74,8 @@ class Comparison:
         How the replay was computed.
     skipped
         Measured output channels the model has no counterpart for.
+    large_motion
+        Two-link records: the model choice and the initial angles (:meth:`flexsim.judge.large_motion.LargeMotion.to_dict`).
     """
 
     model_name: str
@@ -77,6 +88,7 @@ class Comparison:
     convergence: Convergence | None = None
     replay_method: dict = field(default_factory=dict)
     skipped: list[str] = field(default_factory=list)
+    large_motion: dict = field(default_factory=dict)
 
     @property
     def error(self) -> float:
@@ -124,6 +136,7 @@ class Comparison:
             "modes": self.modes,
             "replay": {**self.replay_method, "convergence": conv},
             "skipped_channels": self.skipped,
+            **({"two_link": self.large_motion} if self.large_motion else {}),
         })
 
 
@@ -170,7 +183,7 @@ def compare(model: Model, measurement, replayed: Result, convergence: Convergenc
         ch = measurement.channels[name]
         channels[name] = channel_comparison(name, ch.unit, time, ch.values, replayed.channels[name], ch.noise_std)
     table = []
-    if modes:
+    if modes and isinstance(model, Model):  # the nonlinear arm has no modes of its own to set beside the data's
         with blas_threads(1):
             try:
                 table = mode_table(model, measurement, outputs,
@@ -184,7 +197,8 @@ def compare(model: Model, measurement, replayed: Result, convergence: Convergenc
 
 
 def compare_spec(spec, measurement, refine: bool = True, tolerance: float = 0.1, max_elements: int = 128,
-                 modes: bool = True, progress: Callable[[str], None] | None = None) -> tuple[Comparison, Model]:
+                 modes: bool = True, progress: Callable[[str], None] | None = None, two_link_model: str = "auto",
+                 initial_angles=None) -> tuple[Comparison, Model]:
     """Build the model of a model file, replay the measurement on a converged mesh, compare.
 
     Parameters
@@ -195,7 +209,13 @@ def compare_spec(spec, measurement, refine: bool = True, tolerance: float = 0.1,
         A :class:`flexsim.files.measurement.Measurement`.
     refine
         Double the mesh until the replay changes by less than ``tolerance`` noise_std (else only check).
+    two_link_model, initial_angles
+        Two-link records: ``"auto"`` (from the motion), ``"linear"`` or ``"nonlinear"``; the joint angles at
+        t = 0 [rad] when known (else stated in the description, or estimated): ``flexsim.judge.large_motion``.
     """
+    large = large_motion.prepare(spec, measurement, two_link_model, initial_angles, progress=progress)
+    if large is not None and large.nonlinear:
+        return _compare_nonlinear(large, measurement, refine, tolerance, max_elements, progress)
     spec, note = with_measured_configuration(spec, measurement)
     if note and progress is not None:
         progress(note)
@@ -210,4 +230,21 @@ def compare_spec(spec, measurement, refine: bool = True, tolerance: float = 0.1,
         replayed, conv, model = converged_replay(build, measurement, spec.elements, outputs, tolerance=tolerance,
                                                  max_elements=max_elements, refine=refine, progress=progress)
     comparison = compare(model, measurement, replayed, conv, spec.name, spec.path or "", modes=modes)
+    if large is not None:
+        comparison.large_motion = large.to_dict()
+    return comparison, model
+
+
+def _compare_nonlinear(large, measurement, refine, tolerance, max_elements, progress):
+    """compare_spec for a two-link record replayed by the nonlinear arm (``flexsim.judge.large_motion``)."""
+    spec = large.spec
+    first = large.build(spec.elements)
+    check_compatible(first, measurement, spec.path or spec.name)
+    outputs, _ = compared_outputs(first, measurement)
+    with blas_threads(1):
+        replayed, conv, model = converged_replay(large.build, measurement, spec.elements, outputs,
+                                                 tolerance=tolerance, max_elements=min(max_elements, NONLINEAR_MAX_ELEMENTS),
+                                                 refine=refine, progress=progress)
+    comparison = compare(model, measurement, replayed, conv, spec.name, spec.path or "", modes=False)
+    comparison.large_motion = large.to_dict()
     return comparison, model

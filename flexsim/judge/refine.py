@@ -4,20 +4,32 @@ The exact replay (``flexsim.simulate.replay``) leaves one discretization,
 the mesh: :func:`converged_replay` doubles it until the replay differs from
 the replay on the doubled mesh by at most ``tolerance`` (RMS, in units of
 each channel's noise_std), and for a nonlinear model checks the sub-steps
-too (twice as many, a quarter of the tolerance). Compare and diagnose judge
-a model by a replay checked this way.
+too (twice as many, a quarter of the tolerance). The nonlinear two-link arm
+(:class:`flexsim.model.flexible.description.NonlinearTwoLink`, time-stepped) is
+refined the same way, its component modes growing with the mesh (the builder
+decides how: ``flexsim.judge.large_motion.modes_for``), and its time step is
+checked too: the step is halved (at most :data:`MAX_STEP_HALVINGS` times) until
+half of it changes no output by more than the tolerance.
+Compare and diagnose judge a model by a replay checked this way.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
+import numpy as np
+
 from flexsim.judge.residuals import channel_scales, rms
+from flexsim.model.flexible.description import NonlinearTwoLink
 from flexsim.model.form import Model
 from flexsim.result import Result
 from flexsim.simulate.nonlinear import DEFAULT_SUBSTEPS, DEFAULT_TOL
 from flexsim.simulate.replay import replay
+
+
+#: times the nonlinear two-link arm's step is halved at most (each halving doubles the replay's cost)
+MAX_STEP_HALVINGS = 2
 
 
 @dataclass
@@ -38,6 +50,11 @@ class Convergence:
     substeps, reference_substeps, substep_difference
         For nonlinear models: the most sub-steps per sample used and checked against (twice as many,
         a quarter of the tolerance), and the channel differences between the two.
+    modes, reference_modes
+        For the nonlinear two-link arm: component modes per link of the replay and of its reference.
+    step, reference_step, step_difference
+        For the nonlinear two-link arm: the integrator step [s], half of it, and the channel differences
+        between the two replays.
     history
         (elements, max difference to twice as many) of every level tried.
     converged
@@ -56,19 +73,30 @@ class Convergence:
     substeps: int | None = None
     reference_substeps: int | None = None
     substep_difference: dict[str, float] = field(default_factory=dict)
+    modes: int | None = None
+    reference_modes: int | None = None
+    step: float | None = None
+    reference_step: float | None = None
+    step_difference: dict[str, float] = field(default_factory=dict)
 
     @property
     def worst(self) -> float:
-        """Largest difference over channels (mesh and, when nonlinear, substeps)."""
-        values = list(self.difference.values()) + list(self.substep_difference.values())
+        """Largest difference over channels (mesh and, when nonlinear, substeps or the time step)."""
+        values = (list(self.difference.values()) + list(self.substep_difference.values())
+                  + list(self.step_difference.values()))
         return max(values) if values else 0.0
 
     def describe(self) -> str:
         """One sentence: the meshes compared, the largest difference, converged or not."""
         unit = "noise_std" if all(s == "noise_std" for s in self.scale.values()) else "noise_std (some estimated)"
         worst = max(self.difference, key=self.difference.get) if self.difference else "-"
-        text = (f"replay with {self.elements} elements differs from {self.reference_elements} elements by at most "
-                f"{self.worst:.3g} {unit} ({worst})")
+        modes = f" ({self.modes} modes per link)" if self.modes else ""
+        ref_modes = f" ({self.reference_modes} modes)" if self.reference_modes else ""
+        text = (f"replay with {self.elements} elements{modes} differs from {self.reference_elements} elements"
+                f"{ref_modes} by at most {max(self.difference.values(), default=0.0):.3g} {unit} ({worst})")
+        if self.step:
+            worst_step = max(self.step_difference.values()) if self.step_difference else 0.0
+            text += f"; step {self.step:g} s differs from {self.reference_step:g} s by {worst_step:.3g}"
         if self.substeps:
             worst_sub = max(self.substep_difference.values()) if self.substep_difference else 0.0
             text += (f"; nonlinear part: {self.substeps} substeps per sample differ from {self.reference_substeps} "
@@ -128,7 +156,23 @@ def converged_replay(
         n, reference, model, rep = 2 * n, n, fine_model, fine
     conv = Convergence(elements=n, reference_elements=reference, difference=diff, scale=kind, tolerance=tolerance,
                        converged=ok, history=history)
-    if not model.is_linear:
+    if isinstance(model, NonlinearTwoLink):
+        conv.modes, conv.reference_modes = model.modes, (fine_model if reference > n else build(reference)).modes
+        h = float(model.step or np.median(np.diff(measurement.time)))
+        for halving in range(MAX_STEP_HALVINGS + 1):
+            halved_model = replace(model, step=h / 2)
+            halved = replay(halved_model, measurement, outputs)
+            conv.step, conv.reference_step = h, h / 2
+            conv.step_difference = {name: rms(rep.channels[name] - halved.channels[name]) / scale[name]
+                                    for name in outputs}
+            worst = max(conv.step_difference.values())
+            if progress:
+                progress(f"step {h:g} vs {h / 2:g} s: max difference {worst:.3g} noise_std")
+            if worst <= tolerance or not refine or halving == MAX_STEP_HALVINGS:
+                break
+            model, rep, h = halved_model, halved, h / 2
+        conv.converged = conv.converged and worst <= tolerance
+    elif not model.is_linear:
         m = int(substeps or DEFAULT_SUBSTEPS)
         finer = replay(model, measurement, outputs, 2 * m, tol=DEFAULT_TOL / 4)
         sdiff = {name: rms(rep.channels[name] - finer.channels[name]) / scale[name] for name in outputs}

@@ -16,7 +16,10 @@ where the force changes (``flexsim.simulate.nonlinear``).
 :func:`simulate_outputs` is the one replay body: :func:`replay` (a
 measurement's inputs, returning :class:`flexsim.result.Result`),
 :func:`synthesize` (a measurement made from a model) and the fits of
-``flexsim.judge.diagnose`` all call it.
+``flexsim.judge.diagnose`` all call it; for the nonlinear two-link arm at large
+motion (:class:`flexsim.model.flexible.description.NonlinearTwoLink`) it hands
+the replay to that arm's time-stepping body
+(``flexsim.simulate.two_link_nonlinear.simulate_model``).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from flexsim.errors import FlexsimError
 from flexsim.files.measurement import ARM_PARAMETERS, Channel, Measurement
 from flexsim.linear.discretize import discretize
 from flexsim.linear.statespace import StateSpace, state_space
+from flexsim.model.flexible.description import NonlinearTwoLink
 from flexsim.model.form import Model
 from flexsim.simulate.initial import initial_state as resolve_initial_state
 from flexsim.result import Result
@@ -175,6 +179,15 @@ def simulate_outputs(
         were computed.
     """
     time = np.asarray(time, dtype=float)
+    if isinstance(model, NonlinearTwoLink):
+        # the nonlinear two-link arm at large motion (flexsim.model.flexible.description.NonlinearTwoLink): its own
+        # replay body, time-stepped from rest at model.initial_angles; ``initial``, ``substeps``, ``change``, ``tol``
+        # and ``ss`` are of the linear replay and do not apply
+        from flexsim.simulate.two_link_nonlinear import simulate_model  # numba: loaded when first needed
+
+        if initial != "rest":
+            raise FlexsimError(f"the nonlinear two-link arm starts at rest (initial_state = 'rest'); got {initial!r}")
+        return simulate_model(model, time, np.asarray(U, dtype=float), list(outputs), hold)
     change = DEFAULT_CHANGE if change is None else float(change)
     tol = DEFAULT_TOL if tol is None else float(tol)
     ss = ss or state_space(model, outputs)

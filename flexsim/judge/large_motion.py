@@ -1,0 +1,566 @@
+"""Two-link measurements of large motion: which model replays them, the nonlinear model of a model file, its start.
+
+A two-link model file (``models/damaren1998.toml``) can be judged by two models:
+
+``linear``
+    linearized about one configuration (``flexsim.model.arms.two_link``,
+    ``flexsim.judge.configuration``): exact for small motion about it, and
+    replayed exactly in milliseconds.
+``nonlinear``
+    the arm at large motion (:class:`flexsim.model.flexible.description.NonlinearTwoLink`,
+    replayed by ``flexsim.simulate.two_link_nonlinear.simulate_model``): any
+    motion, at seconds per replay.
+
+**Choice** (:func:`choose_model`). The linear model keeps the first-order term
+of the motion δq = q − q̄ and drops the rest. The first term dropped is of
+second order in the joint excursion δθ_n = θ_n(t) − θ_n(0):
+
+* end-effector position: the Hessian of the rigid forward kinematics
+  x = ℓ1 cos θ1 + ℓ2 cos(θ1 + θ2), y = ℓ1 sin θ1 + ℓ2 sin(θ1 + θ2) gives
+  |½ δθᵀ ∇²F δθ| <= ½ (ℓ1 δθ1² + ℓ2 (δθ1 + δθ2)²);
+* joint angles: the inertia matrix M(θ2) and the centripetal and Coriolis
+  forces change the motion by a relative amount of the order of the
+  excursion (|∂M/∂θ2| / |M| is of order one for arms whose links are alike,
+  Damaren 1998 eq. 4), so the neglected joint motion is about max_n δθ_n².
+
+Each is taken as an RMS over the record (the norm of the converged replay's
+check) and divided by its channel's noise_std; when the largest exceeds
+:data:`MOTION_TOLERANCE` (0.1, the tolerance of the converged replay) the
+linearization cannot follow the record at the noise level and the nonlinear
+model is used. A user forces one or the other with ``kind`` (the command
+line's ``--two-link-model linear|nonlinear``).
+
+**Initial angles** (:func:`initial_angles`). ``initial_state = "rest"`` of a
+two-link record means at rest, undeformed, at the joint angles of t = 0,
+which the record's first samples give only up to the sensor noise; an offset
+of one noise_std shows in every sample of the replay. Unless the
+description states them exactly (``... both joint angles 0 ...`` or
+``joint angles (a, b)``), (θ1(0), θ2(0)) are nuisance parameters, estimated by
+Gauss-Newton on the replay over an initial window (the longest of 5, 10, 20
+and 40 % of the record in which the model stays within
+:data:`flexsim.judge.residuals.NOISE_MATCH` of the noise, so that a missing
+effect, which grows with the motion, biases them little). In a horizontal
+plane an offset of joint 1 is a rotation of the whole arm (the equations do
+not depend on θ1): its column of the Jacobian is exact without a replay
+(∂θ1 = 1, ∂tip_x = −tip_y, ∂tip_y = tip_x, the rest 0). Their standard
+uncertainties come from the Gauss-Newton normal matrix. Diagnose estimates
+them again with the chosen effects.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field, replace
+from typing import Callable, Sequence
+
+import numpy as np
+
+from flexsim.errors import FlexsimError, ModelFileError, PluginError, located
+from flexsim.judge.fit import Problem
+from flexsim.judge.residuals import NOISE_MATCH
+from flexsim.model.effects import resolve_declaration
+from flexsim.model.effects.base import EffectContext
+from flexsim.model.flexible.description import NonlinearTwoLink
+from flexsim.simulate.replay import input_matrix, simulate_outputs
+
+#: largest neglected second-order motion [noise_std] for which the linear model is used
+MOTION_TOLERANCE = 0.1
+#: the model kinds a user may force
+KINDS = ("auto", "linear", "nonlinear")
+#: component modes per link kept for a mesh of N elements: 3 N / 8 (16 -> 6, 32 -> 12; the modes are what converges
+#: slowest: on the example slew 16 elements with 6 and 12 modes differ by 5 noise_std, 16 and 24 elements at 6 modes
+#: by 0.2)
+MODES_PER_ELEMENT = 3 / 8
+#: joint-angle step of the finite-difference column of θ2(0) [rad] (the response is linear in it at this size)
+ANGLE_STEP = 1e-4
+JOINTS = ("joint_angle_1", "joint_angle_2")
+#: shares of the record over which the initial angles are estimated in turn (module docstring)
+WINDOWS = (0.05, 0.1, 0.2, 0.4)
+
+
+def modes_for(elements: int) -> int:
+    """Component modes per link kept with ``elements`` Hermite elements (:data:`MODES_PER_ELEMENT`, at least 2)."""
+    return max(2, int(round(MODES_PER_ELEMENT * int(elements))))
+
+
+# --------------------------------------------------------------------------- which model
+
+
+@dataclass
+class ModelChoice:
+    """Which two-link model replays the record, and why.
+
+    Attributes
+    ----------
+    kind
+        ``"linear"`` or ``"nonlinear"``.
+    forced
+        True when the user chose it (``kind`` given), False when chosen from the data.
+    excursion
+        (max |δθ1|, max |δθ2|) over the record [rad].
+    neglected
+        Channel -> the second-order motion the linearization drops, in units of its noise_std.
+    reason
+        One sentence for the report.
+    """
+
+    kind: str
+    forced: bool
+    excursion: tuple[float, float]
+    neglected: dict[str, float]
+    reason: str
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "forced": self.forced, "excursion_rad": list(self.excursion),
+                "neglected_second_order_noise": dict(self.neglected), "tolerance_noise": MOTION_TOLERANCE,
+                "reason": self.reason}
+
+
+def neglected_motion(measurement, params: dict[str, float]) -> tuple[tuple[float, float], dict[str, float]]:
+    """The joint excursion and the second-order motion a linearization at t = 0 drops, per channel in noise_std.
+
+    Module docstring, "Choice". Channels without a noise_std are not judged.
+    """
+    theta = []
+    for name in JOINTS:
+        ch = measurement.channels.get(name)
+        if ch is None:
+            raise FlexsimError(f"{measurement.source or 'measurement'}: no {name} channel; the two-link model "
+                               "choice reads the joint excursion from it (give --two-link-model linear|nonlinear)")
+        v = np.asarray(ch.values, dtype=float)
+        head = v[: max(1, min(v.size, 10))]
+        theta.append(v - float(np.mean(head)))
+    d1, d2 = (float(np.max(np.abs(t))) for t in theta)
+    l1, l2 = float(params["link1.length"]), float(params["link2.length"])
+    # RMS over the record, the norm of the converged replay's tolerance
+    tip = 0.5 * float(np.sqrt(np.mean((l1 * theta[0] ** 2 + l2 * (theta[0] + theta[1]) ** 2) ** 2)))
+    joint = float(np.sqrt(np.mean(np.maximum(theta[0] ** 2, theta[1] ** 2) ** 2)))
+    out = {}
+    for name, ch in measurement.channels.items():
+        if ch.role != "output" or not ch.noise_std:
+            continue
+        if name in JOINTS:
+            out[name] = joint / float(ch.noise_std)
+        elif name in ("tip_x", "tip_y"):
+            out[name] = tip / float(ch.noise_std)
+    return (d1, d2), out
+
+
+def choose_model(spec, measurement, kind: str = "auto", tolerance: float = MOTION_TOLERANCE) -> ModelChoice:
+    """The model a two-link record is judged by (module docstring): ``kind`` ``"auto"`` decides from the data."""
+    if kind not in KINDS:
+        raise FlexsimError(f"two-link model {kind!r}: use one of {', '.join(KINDS)}")
+    excursion, neglected = neglected_motion(measurement, spec.params)
+    worst = max(neglected, key=neglected.get) if neglected else None
+    size = neglected.get(worst, 0.0) if worst else 0.0
+    measured = (f"joint excursion {excursion[0]:.3g}, {excursion[1]:.3g} rad; the linearization drops a "
+                f"second-order motion of {size:.3g} noise_std in {worst or 'no channel with a noise_std'}")
+    if kind != "auto":
+        return ModelChoice(kind, True, excursion, neglected, f"{kind} model as requested ({measured})")
+    chosen = "nonlinear" if size > tolerance else "linear"
+    why = "above" if chosen == "nonlinear" else "within"
+    return ModelChoice(chosen, False, excursion, neglected,
+                       f"{chosen} model: {measured}, {why} the tolerance of {tolerance:g} noise_std")
+
+
+# --------------------------------------------------------------------------- the nonlinear model of a model file
+
+
+def apply_nonlinear_effects(model: NonlinearTwoLink, declarations, where: str = "<model>") -> NonlinearTwoLink:
+    """The ``[[effects]]`` declarations applied to a nonlinear two-link model, in the order of their stage.
+
+    As :func:`flexsim.model.effects.apply_effects` for a linear model: each declaration is validated by
+    :func:`flexsim.model.effects.resolve_declaration`; the effect's ``apply`` must return a
+    :class:`NonlinearTwoLink`; ``info["effects"]`` lists what was applied.
+    """
+    resolved, seen = [], {e["key"]: "the model" for e in model.info.get("effects", [])}
+    for i, declaration in enumerate(declarations):
+        place = f"effects[{i}]"
+        effect, values, options = resolve_declaration(model, declaration, where, place)
+        key = effect.key(options)
+        if key in seen:
+            raise ModelFileError(located(where, place, f"effect {effect.label(options)!r} is declared twice "
+                                         f"(also in {seen[key]}); declare it once"))
+        seen[key] = place
+        resolved.append((effect.stage, i, effect, values, options, key))
+    resolved.sort(key=lambda item: (item[0], item[1]))
+    context = EffectContext(where=str(where))
+    for stage, i, effect, values, options, key in resolved:
+        try:
+            new = effect.apply(model, {**values, **options}, context)
+        except (PluginError, ModelFileError) as exc:
+            raise ModelFileError(located(where, f"effects[{i}]", str(exc))) from None
+        except (AttributeError, TypeError, KeyError) as exc:
+            raise ModelFileError(located(where, f"effects[{i}]", f"effect {effect.name!r} does not apply to the "
+                                         f"nonlinear two-link model ({type(exc).__name__}: {exc}); replay with "
+                                         "--two-link-model linear")) from None
+        if not isinstance(new, NonlinearTwoLink):
+            raise PluginError(f"effect {effect.name!r}: apply() on the nonlinear two-link arm must return a "
+                              f"NonlinearTwoLink; got {type(new).__name__}")
+        entry = {"name": effect.name, "key": key, "stage": stage, "parameters": dict(values), "options": dict(options)}
+        info = dict(new.info)
+        info["effects"] = list(new.info.get("effects", [])) + [entry]
+        model = replace(new, info=info)
+    return model
+
+
+def nonlinear_model(spec, elements: int | None = None, initial_angles=None, extra: Sequence[dict] = (),
+                    modes: int | None = None, step: float | None = None) -> NonlinearTwoLink:
+    """The nonlinear two-link arm of a model file with its effects (and ``extra`` declarations) applied.
+
+    ``elements`` defaults to the file's mesh, ``modes`` to :func:`modes_for` of it, ``step`` to the sample
+    interval.
+    """
+    if spec.arm != "two_link":
+        raise FlexsimError(f"{spec.path or spec.name}: the nonlinear large-motion model is of the two_link arm; "
+                           f"this file's arm is {spec.arm!r}")
+    n = int(elements or spec.elements)
+    angles = None if initial_angles is None else (float(initial_angles[0]), float(initial_angles[1]))
+    model = NonlinearTwoLink(dict(spec.params), elements=n, modes=modes_for(n) if modes is None else modes,
+                             step=step, initial_angles=angles)
+    effects = list(spec.effects) + list(extra)
+    return apply_nonlinear_effects(model, effects, where=spec.path or spec.name) if effects else model
+
+
+# --------------------------------------------------------------------------- initial angles
+
+
+@dataclass
+class InitialAngles:
+    """(θ1(0), θ2(0)) of the replay [rad], how they were obtained and their standard uncertainties [rad]."""
+
+    values: tuple[float, float]
+    uncertainty: tuple[float, float] = (0.0, 0.0)
+    how: str = "estimated"
+    window: float = 0.0
+    note: str = ""
+
+    def to_dict(self) -> dict:
+        return {"theta1": self.values[0], "theta2": self.values[1], "uncertainty": list(self.uncertainty),
+                "how": self.how, "window_s": self.window, "note": self.note}
+
+    def text(self) -> str:
+        if self.how == "stated":
+            return (f"initial joint angles {self.values[0]:.6g}, {self.values[1]:.6g} rad as stated exactly in the "
+                    "measurement's description")
+        if self.how == "given":
+            return f"initial joint angles {self.values[0]:.6g}, {self.values[1]:.6g} rad as given"
+        return (f"initial joint angles estimated: theta1(0) = {self.values[0]:.6g} ± {self.uncertainty[0]:.2g} rad, "
+                f"theta2(0) = {self.values[1]:.6g} ± {self.uncertainty[1]:.2g} rad ({self.note})")
+
+
+_NUMBER = r"([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)"
+_STATED = (
+    re.compile(r"both joint angles (?:are |equal to |of |at )?(?:exactly )?" + _NUMBER + r"(?![\d.])", re.I),
+    re.compile(r"joint angles (?:are |of |at t ?= ?0 (?:are )?)?(?:exactly )?\(\s*" + _NUMBER + r"\s*,\s*" + _NUMBER
+               + r"\s*\)", re.I),
+)
+
+
+def stated_initial_angles(description: str) -> tuple[float, float] | None:
+    """(θ1, θ2) at t = 0 when the description states them (``both joint angles 0``, ``joint angles (a, b)``)."""
+    text = " ".join(str(description or "").split())
+    for pattern in _STATED:
+        m = pattern.search(text)
+        if m:
+            values = [float(g) for g in m.groups()]
+            return (values[0], values[-1]) if len(values) == 1 else (values[0], values[1])
+    return None
+
+
+def _rotation_column(Yhat: np.ndarray, outputs: Sequence[str], sigma: np.ndarray) -> np.ndarray | None:
+    """d(residual)/dθ1(0) of a horizontal arm (a rotation of the whole arm), shape (n, n_out); None if not exact."""
+    col = np.zeros_like(Yhat)
+    for j, name in enumerate(outputs):
+        if name == "joint_angle_1":
+            col[:, j] = 1.0
+        elif name == "tip_x":
+            if "tip_y" not in outputs:
+                return None
+            col[:, j] = -Yhat[:, list(outputs).index("tip_y")]
+        elif name == "tip_y":
+            if "tip_x" not in outputs:
+                return None
+            col[:, j] = Yhat[:, list(outputs).index("tip_x")]
+    return -col / sigma[None, :]
+
+
+def initial_angles(make: Callable[[tuple[float, float]], NonlinearTwoLink], measurement, outputs: Sequence[str],
+                   sigma: dict[str, float], given=None, iterations: int = 2,
+                   progress: Callable[[str], None] | None = None) -> InitialAngles:
+    """(θ1(0), θ2(0)) for the replay of ``measurement`` by ``make(angles)`` (module docstring, "Initial angles").
+
+    ``given`` (a pair) is used as it is; else angles stated in the description; else the estimate.
+    """
+    if given is not None:
+        return InitialAngles((float(given[0]), float(given[1])), how="given")
+    stated = stated_initial_angles(measurement.description)
+    if stated is not None:
+        return InitialAngles(stated, how="stated")
+    outputs = list(outputs)
+    guess = np.array([float(np.asarray(measurement.channels[n].values)[0]) if n in measurement.channels else 0.0
+                      for n in JOINTS])
+    S = np.array([sigma[n] for n in outputs])
+    Y = np.column_stack([np.asarray(measurement.channels[n].values, dtype=float) for n in outputs])
+    time = np.asarray(measurement.time, dtype=float)
+    model0 = make(tuple(guess))
+    U = input_matrix(model0, measurement)
+    n_all = time.size
+    result = None
+    for share in WINDOWS:
+        stop = max(min(n_all, 50), int(round(share * n_all)))
+        theta = guess.copy() if result is None else np.array(result.values)
+        # the response is linear in offsets this small: one step from the previous window's estimate suffices
+        for _ in range(iterations if result is None else 1):
+            model = make(tuple(theta))
+            Yhat, _ = simulate_outputs(model, time[:stop], U[:stop], outputs, measurement.input_hold)
+            r = ((Y[:stop] - Yhat) / S[None, :])
+            J1 = _rotation_column(Yhat, outputs, S) if model.gravity == 0.0 else None
+            if J1 is None:
+                Yp, _ = simulate_outputs(make((theta[0] + ANGLE_STEP, theta[1])), time[:stop], U[:stop], outputs,
+                                         measurement.input_hold)
+                J1 = -(Yp - Yhat) / ANGLE_STEP / S[None, :]
+            Yp, _ = simulate_outputs(make((theta[0], theta[1] + ANGLE_STEP)), time[:stop], U[:stop], outputs,
+                                     measurement.input_hold)
+            J2 = -(Yp - Yhat) / ANGLE_STEP / S[None, :]
+            J = np.column_stack([J1.ravel(), J2.ravel()])
+            delta, *_ = np.linalg.lstsq(J, -r.ravel(), rcond=None)
+            theta = theta + delta
+        Yhat, _ = simulate_outputs(make(tuple(theta)), time[:stop], U[:stop], outputs, measurement.input_hold)
+        r = ((Y[:stop] - Yhat) / S[None, :])
+        fit = float(np.max(np.sqrt(np.mean(r**2, axis=0))))
+        s2 = float(np.sum(r**2)) / max(1, r.size - 2)
+        try:
+            std = np.sqrt(np.clip(np.diag(np.linalg.inv(J.T @ J)) * s2, 0.0, None))
+        except np.linalg.LinAlgError:
+            std = np.full(2, np.inf)
+        if progress:
+            progress(f"initial angles on the first {time[stop - 1]:.3g} s: {theta[0]:.7g}, {theta[1]:.7g} rad, "
+                     f"residual {fit:.3g} x noise")
+        if result is not None and fit > NOISE_MATCH:
+            break  # the model leaves the noise here: keep the longer window that it still followed
+        result = InitialAngles((float(theta[0]), float(theta[1])), (float(std[0]), float(std[1])),
+                               window=float(time[stop - 1]),
+                               note=f"Gauss-Newton on the replay of the first {time[stop - 1]:.3g} s, "
+                                    f"where it is within {fit:.3g} noise_std")
+        if fit > NOISE_MATCH:
+            break
+    return result
+
+
+# --------------------------------------------------------------------------- what compare and diagnose use
+
+
+@dataclass
+class LargeMotion:
+    """A two-link record's model choice and, for the nonlinear model, its initial angles and builder.
+
+    Attributes
+    ----------
+    spec
+        The model file.
+    choice
+        :class:`ModelChoice`.
+    angles
+        :class:`InitialAngles` (nonlinear model only).
+    """
+
+    spec: object
+    choice: ModelChoice
+    angles: InitialAngles | None = None
+
+    @property
+    def nonlinear(self) -> bool:
+        return self.choice.kind == "nonlinear"
+
+    def build(self, elements: int, extra: Sequence[dict] = ()) -> NonlinearTwoLink:
+        """The nonlinear model on ``elements`` elements (modes: :func:`modes_for`), with ``extra`` effects."""
+        return nonlinear_model(self.spec, elements, self.angles.values if self.angles else None, extra)
+
+    def to_dict(self) -> dict:
+        return {"model_choice": self.choice.to_dict(),
+                "initial_angles": None if self.angles is None else self.angles.to_dict()}
+
+
+    def refit_angles(self, extra: Sequence[dict], measurement, outputs: Sequence[str], sigma: dict[str, float],
+                     progress: Callable[[str], None] | None = None) -> None:
+        """Estimate the initial angles again with the effects ``extra`` added (when they were estimated)."""
+        if self.angles is None or self.angles.how != "estimated":
+            return
+
+        def make(angles):
+            return nonlinear_model(self.spec, self.spec.elements, angles, extra)
+
+        self.angles = initial_angles(make, measurement, outputs, sigma, progress=progress)
+        if progress:
+            progress("with the effects: " + self.angles.text())
+
+    def lines(self) -> list[str]:
+        """The report's sentences: which model and why, and the initial angles."""
+        return lines_of(self.to_dict())
+
+
+def lines_of(data: dict) -> list[str]:
+    """The report's sentences of a :meth:`LargeMotion.to_dict` (a comparison's ``large_motion``)."""
+    out = [data["model_choice"]["reason"]]
+    a = data.get("initial_angles")
+    if a:
+        out.append(InitialAngles((a["theta1"], a["theta2"]), tuple(a["uncertainty"]), a["how"], a["window_s"],
+                                 a["note"]).text())
+    return out
+
+
+def prepare(spec, measurement, kind: str = "auto", given_angles=None, extra: Sequence[dict] = (),
+            progress: Callable[[str], None] | None = None) -> LargeMotion | None:
+    """The model choice of a two-link record and, when nonlinear, its initial angles (None for another arm)."""
+    if spec.arm != "two_link":
+        if kind not in ("auto", None):
+            raise FlexsimError(f"--two-link-model {kind}: the model file's arm is {spec.arm!r}, not two_link")
+        return None
+    choice = choose_model(spec, measurement, kind or "auto")
+    if progress:
+        progress(choice.reason)
+    large = LargeMotion(spec, choice)
+    if not large.nonlinear:
+        return large
+    if measurement.initial_state != "rest":
+        raise FlexsimError(f"{measurement.source or 'measurement'}: initial_state {measurement.initial_state!r}; the "
+                           "nonlinear two-link replay starts at rest (initial_state = 'rest')")
+    outputs = [n for n in measurement.outputs if n in NonlinearTwoLink(spec.params).channels]
+    sigma = {n: float(measurement.channels[n].noise_std or 0.0) for n in outputs}
+    missing = [n for n, s in sigma.items() if not s]
+    if missing and given_angles is None and stated_initial_angles(measurement.description) is None:
+        raise FlexsimError(f"{measurement.source or 'measurement'}: channel {missing[0]!r} has no noise_std; the "
+                           "initial joint angles are estimated in noise units: give noise_std of every output")
+
+    def make(angles):
+        return nonlinear_model(spec, spec.elements, angles, extra)
+
+    large.angles = initial_angles(make, measurement, outputs, sigma, given_angles, progress=progress)
+    if progress:
+        progress(large.angles.text())
+    return large
+
+
+# --------------------------------------------------------------------------- the fits of diagnose
+
+
+#: elements per link of the replays inside the candidate fits (modes: :func:`modes_for`); the fit replays
+#: carry the additive correction y_converged(p0) − y_fit(p0) of the nominal model, so that the fitted
+#: parameters are those of the converged model up to the change of the discretization error with them
+FIT_ELEMENTS = 8
+#: candidates fitted in full after the linearized screening (:func:`screen`)
+SCREEN_KEEP = 3
+#: replays kept in the cache of one fit problem
+CACHE = 256
+
+
+@dataclass
+class FitSettings:
+    """What a worker needs to replay candidates of the nonlinear arm (sent once with the job, pickled)."""
+
+    spec: object
+    angles: tuple[float, float] | None
+    elements: int
+    correction: np.ndarray = field(repr=False, default=None)
+
+    def problem(self, job):
+        return LargeMotionProblem(self, job)
+
+
+def fit_settings(large: LargeMotion, measurement, outputs: Sequence[str], converged: dict[str, np.ndarray],
+                 elements: int = FIT_ELEMENTS) -> FitSettings:
+    """The fit discretization and its correction: the converged nominal replay minus the fit-mesh one."""
+    settings = FitSettings(large.spec, large.angles.values if large.angles else None, int(elements))
+    model = nonlinear_model(large.spec, settings.elements, settings.angles)
+    U = input_matrix(model, measurement)
+    Y, _ = simulate_outputs(model, measurement.time, U, list(outputs), measurement.input_hold)
+    settings.correction = np.column_stack([converged[n] for n in outputs]) - Y
+    return settings
+
+
+class LargeMotionProblem(Problem):
+    """:class:`flexsim.judge.fit.Problem` of the nonlinear arm: fit-mesh replays with the additive correction.
+
+    Replays are cached by the arm's physics (the model without its sensor gains): a sensor gain multiplies the
+    replay of the same arm, so its scan and fit cost no replay.
+    """
+
+    def __init__(self, settings: FitSettings, job):
+        self.settings = settings
+        super().__init__(self._build, job.measurement, job.outputs, job.sigma, job.split)
+        self._cache: dict = {}
+
+    def _build(self, extra: list) -> NonlinearTwoLink:
+        s = self.settings
+        return nonlinear_model(s.spec, s.elements, s.angles, list(extra))
+
+    def simulate(self, model, stop: int | None = None) -> np.ndarray:
+        if self.U is None:
+            self.U = input_matrix(model, self.m)
+        n = self.time.size if stop is None else int(stop)
+        arm = replace(model, sensor_gain={}, info={})
+        key = (repr(arm), n)
+        if key not in self._cache:
+            if len(self._cache) >= CACHE:
+                self._cache.pop(next(iter(self._cache)))
+            Y, _ = simulate_outputs(arm, self.time[:n], self.U[:n], self.outputs, self.m.input_hold)
+            self._cache[key] = Y
+            self.evaluations += 1
+        gain = np.array([float(model.sensor_gain.get(name, 1.0)) for name in self.outputs])
+        return self._cache[key] * gain[None, :] + self.settings.correction[:n]
+
+
+def screen(problem, cands, model0, stop: int, keep: int = SCREEN_KEEP, progress: Callable[[str], None] | None = None):
+    """The candidates worth a full fit: those whose linearized step removes most of the fit-segment residual.
+
+    For each candidate one replay per parameter gives the sensitivity column s_p = (ŷ(p_probe) − ŷ(p_0))/σ on
+    [0, stop) (p_probe its default; for a parameter whose default is the nominal arm, e.g. a recalibration or a
+    gain, 1.05 times it), and the bounded linear least squares min ||r_0 − S α|| (α >= 0 where the effect is
+    absent at p = 0) predicts the cost after a fit. The ``keep`` lowest are fitted; the others are reported as
+    screened out. Returns (kept, notes).
+    """
+    from scipy.optimize import lsq_linear
+
+    Y0 = problem.simulate(model0, stop)
+    r0 = (problem.Y[:stop] - Y0) / problem.sigma[None, :]
+    cost0 = float(np.sum(r0**2))
+    scored = []
+    for cand in cands:
+        effect = cand.effect
+        try:
+            defaults = effect.defaults(model0)
+            bounds = effect.bounds(model0)
+            cols, lo, hi = [], [], []
+            for p in effect.parameters:
+                values = dict(defaults)
+                Yp = problem.simulate(problem.model(cand, values), stop)
+                absent = bool(np.any(Yp != Y0))
+                if not absent:
+                    values[p.name] = 1.05 * defaults[p.name]
+                    Yp = problem.simulate(problem.model(cand, values), stop)
+                cols.append(((Yp - Y0) / problem.sigma[None, :]).ravel())
+                # α scales the step from p_0: p = α p_probe (absent at 0) or p = p_0 + α (0.05 p_0)
+                if absent:
+                    lo.append(0.0)
+                    hi.append(bounds[p.name][1] / values[p.name])
+                else:
+                    lo.append((bounds[p.name][0] / defaults[p.name] - 1.0) / 0.05)
+                    hi.append((bounds[p.name][1] / defaults[p.name] - 1.0) / 0.05)
+            S = np.column_stack(cols)
+            sol = lsq_linear(S, r0.ravel(), bounds=(np.array(lo), np.array(hi)))
+            cost = float(np.sum((r0.ravel() - S @ sol.x) ** 2))
+        except (FlexsimError, PluginError, ModelFileError, np.linalg.LinAlgError, ValueError) as exc:
+            cost = math.inf
+            if progress:
+                progress(f"screening {cand.label}: {exc}")
+        scored.append((cost, cand))
+        if progress:
+            progress(f"screening {cand.label}: a linearized step leaves {cost / max(cost0, 1e-300):.3g} of the "
+                     "fit-segment residual energy")
+    scored.sort(key=lambda item: item[0])
+    kept = [c for cost, c in scored[:keep] if math.isfinite(cost)]
+    notes = [f"{c.label}: screened out (a linearized step leaves {cost / max(cost0, 1e-300):.3g} of the fit-segment "
+             f"residual energy; the {keep} best were fitted)" for cost, c in scored[keep:]]
+    return kept, notes
