@@ -69,8 +69,10 @@ from flexsim.files import modelfile
 from flexsim.judge.apply import applied_model_text
 from flexsim.judge.candidates import Candidate, CandidateFit, candidates
 from flexsim.judge.combine import Selection, select
+from flexsim.judge import large_motion
 from flexsim.judge.configuration import with_measured_configuration
-from flexsim.judge.compare import Comparison, check_compatible, compare, compared_outputs, finite_json
+from flexsim.judge.compare import (NONLINEAR_MAX_ELEMENTS, Comparison, check_compatible, compare, compared_outputs,
+                                   finite_json)
 from flexsim.judge.fit import FitFailure, Job, Problem, channel_ratio, fit_one, fit_parameters, fit_stops
 from flexsim.judge.refine import converged_replay
 from flexsim.judge.residuals import NOISE_MATCH, channel_scales, rms
@@ -258,6 +260,8 @@ def diagnose(
     modes: bool = True,
     progress: Progress | None = None,
     workers: int | None = None,
+    two_link_model: str = "auto",
+    initial_angles=None,
 ) -> Diagnosis:
     """Rank the candidate effects by the error they remove on held-out data (module docstring).
 
@@ -278,27 +282,39 @@ def diagnose(
     workers
         Processes that fit candidates side by side (one BLAS thread each); default: the CPU count, at
         most 2. The results do not depend on it.
+    two_link_model, initial_angles
+        Two-link records: the model (``"auto"`` from the motion, ``"linear"``, ``"nonlinear"``) and the joint
+        angles at t = 0 when known (``flexsim.judge.large_motion``).
     """
     wall0 = _time.perf_counter()
     say = progress or (lambda text: None)
-    spec, note = with_measured_configuration(spec, measurement)
+    large = large_motion.prepare(spec, measurement, two_link_model, initial_angles, progress=say)
+    if large is None or not large.nonlinear:
+        large = None
+    spec, note = (spec, "") if large else with_measured_configuration(spec, measurement)
     if note:
         say(note)
     if workers is None:
         workers = min(2, os.cpu_count() or 1)
     pool = _start_pool(workers) if workers > 1 else None
     try:
-        return _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0)
+        return _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0, large)
     finally:
         if pool is not None:
             pool.close()
 
 
-def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0) -> Diagnosis:
+def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0,
+              large=None) -> Diagnosis:
     where = spec.path or spec.name
 
     def build_spec(n: int) -> Model:
         return modelfile.build(replace(spec, elements=int(n)))
+
+    if large is not None:  # the nonlinear two-link arm (flexsim.judge.large_motion)
+        build_spec = large.build
+        max_elements = min(max_elements, NONLINEAR_MAX_ELEMENTS)
+        modes = False
 
     with blas_threads(1):
         first = build_spec(spec.elements)
@@ -307,7 +323,7 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         say(f"replaying the nominal model {spec.name} ({len(measurement.time)} samples, {len(outputs)} outputs)")
         rep0, conv0, model0 = converged_replay(build_spec, measurement, spec.elements, outputs, tolerance=tolerance,
                                                max_elements=max_elements, refine=refine, progress=say)
-        elements = int(model0.info.get("elements", spec.elements))
+        elements = int(model0.elements if large is not None else model0.info.get("elements", spec.elements))
         sigma, _ = channel_scales(measurement, outputs, rep0.channels)
         nominal = compare(model0, measurement, rep0, conv0, spec.name, spec.path or "", modes=modes,
                           replay_modes=False)
@@ -323,12 +339,19 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         heldout0 = channel_ratio(R0[split:])
         full0 = channel_ratio(R0)
         cands, skipped = candidates(model0, outputs, names)
+        fit_settings = None
+        if large is not None:
+            say(f"fit replays on {large_motion.FIT_ELEMENTS} elements with the correction to {elements}")
+            fit_settings = large_motion.fit_settings(large, measurement, outputs, rep0.channels)
         say(f"fit on {measurement.time[0]:.3g}-{t_split:.3g} s, judge on {t_split:.3g}-{measurement.time[-1]:.3g} s; "
             f"{len(cands)} candidates, {elements} elements")
 
         job = Job(spec=spec, measurement=measurement, outputs=list(outputs), sigma=dict(sigma), split=split,
-                   stops=stops, elements=elements, heldout0=heldout0, full0=full0)
+                   stops=stops, elements=elements, heldout0=heldout0, full0=full0, large_motion=fit_settings)
         problem = job.problem()
+        if large is not None:
+            cands, screened = large_motion.screen(problem, cands, problem.base_build([]), split + 1, progress=say)
+            skipped += screened
         fits = _fit_all(job, problem, cands, model0, pool, say)
 
         fits.sort(key=lambda f: (bool(f.failure), f.score))
@@ -373,6 +396,16 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
             def build_winner(n: int) -> Model:
                 return modelfile.build(replace(declared, elements=int(n)))
 
+            if large is not None:
+                if len(chosen) == 1:  # the fit mesh's bias (flexsim.judge.large_motion.polish)
+                    large_motion.polish(problem, chosen[0], model0, lambda extra: large.build(elements, extra),
+                                        progress=say)
+                extra = tuple(f.declaration() for f in chosen)
+                large.refit_angles(extra, measurement, outputs, sigma, progress=say)
+
+                def build_winner(n: int):
+                    return large.build(n, extra)
+
             rep1, conv1, model1 = converged_replay(build_winner, measurement, elements,
                                                    outputs, tolerance=tolerance, max_elements=max_elements,
                                                    refine=refine, progress=say)
@@ -396,6 +429,10 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
                                leftover(final, selection, nominal) if selection is not None and final is not None else "")
     seconds = _time.perf_counter() - wall0
     say(f"verdict: {verdict} ({seconds:.1f} s)")
+    if large is not None:
+        nominal.large_motion = large.to_dict()
+        if final is not None:
+            final.large_motion = large.to_dict()
     return Diagnosis(verdict=verdict, winner=winner, ranking=fits, nominal=nominal, final=final, split_time=t_split,
                      elements=elements, outputs=list(outputs), noise=dict(sigma), heldout_nominal=heldout_nominal,
                      description=description, model_name=spec.name, seconds=seconds, skipped=skipped,

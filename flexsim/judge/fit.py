@@ -238,8 +238,12 @@ class Job:
     elements: int
     heldout0: np.ndarray
     full0: np.ndarray
+    #: the nonlinear two-link arm's fit settings (flexsim.judge.large_motion.FitSettings), None for a linear model
+    large_motion: object = None
 
     def problem(self) -> "Problem":
+        if self.large_motion is not None:
+            return self.large_motion.problem(self)
         arm = ARMS[self.spec.arm]
         where = self.spec.path or self.spec.name
 

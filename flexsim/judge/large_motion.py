@@ -56,11 +56,10 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from flexsim.errors import FlexsimError, ModelFileError, PluginError, located
+from flexsim.errors import FlexsimError, ModelFileError, PluginError
 from flexsim.judge.fit import Problem
 from flexsim.judge.residuals import NOISE_MATCH
-from flexsim.model.effects import resolve_declaration
-from flexsim.model.effects.base import EffectContext
+from flexsim.model.effects import apply_effects
 from flexsim.model.flexible.description import NonlinearTwoLink
 from flexsim.simulate.replay import input_matrix, simulate_outputs
 
@@ -167,44 +166,6 @@ def choose_model(spec, measurement, kind: str = "auto", tolerance: float = MOTIO
 # --------------------------------------------------------------------------- the nonlinear model of a model file
 
 
-def apply_nonlinear_effects(model: NonlinearTwoLink, declarations, where: str = "<model>") -> NonlinearTwoLink:
-    """The ``[[effects]]`` declarations applied to a nonlinear two-link model, in the order of their stage.
-
-    As :func:`flexsim.model.effects.apply_effects` for a linear model: each declaration is validated by
-    :func:`flexsim.model.effects.resolve_declaration`; the effect's ``apply`` must return a
-    :class:`NonlinearTwoLink`; ``info["effects"]`` lists what was applied.
-    """
-    resolved, seen = [], {e["key"]: "the model" for e in model.info.get("effects", [])}
-    for i, declaration in enumerate(declarations):
-        place = f"effects[{i}]"
-        effect, values, options = resolve_declaration(model, declaration, where, place)
-        key = effect.key(options)
-        if key in seen:
-            raise ModelFileError(located(where, place, f"effect {effect.label(options)!r} is declared twice "
-                                         f"(also in {seen[key]}); declare it once"))
-        seen[key] = place
-        resolved.append((effect.stage, i, effect, values, options, key))
-    resolved.sort(key=lambda item: (item[0], item[1]))
-    context = EffectContext(where=str(where))
-    for stage, i, effect, values, options, key in resolved:
-        try:
-            new = effect.apply(model, {**values, **options}, context)
-        except (PluginError, ModelFileError) as exc:
-            raise ModelFileError(located(where, f"effects[{i}]", str(exc))) from None
-        except (AttributeError, TypeError, KeyError) as exc:
-            raise ModelFileError(located(where, f"effects[{i}]", f"effect {effect.name!r} does not apply to the "
-                                         f"nonlinear two-link model ({type(exc).__name__}: {exc}); replay with "
-                                         "--two-link-model linear")) from None
-        if not isinstance(new, NonlinearTwoLink):
-            raise PluginError(f"effect {effect.name!r}: apply() on the nonlinear two-link arm must return a "
-                              f"NonlinearTwoLink; got {type(new).__name__}")
-        entry = {"name": effect.name, "key": key, "stage": stage, "parameters": dict(values), "options": dict(options)}
-        info = dict(new.info)
-        info["effects"] = list(new.info.get("effects", [])) + [entry]
-        model = replace(new, info=info)
-    return model
-
-
 def nonlinear_model(spec, elements: int | None = None, initial_angles=None, extra: Sequence[dict] = (),
                     modes: int | None = None, step: float | None = None) -> NonlinearTwoLink:
     """The nonlinear two-link arm of a model file with its effects (and ``extra`` declarations) applied.
@@ -220,7 +181,7 @@ def nonlinear_model(spec, elements: int | None = None, initial_angles=None, extr
     model = NonlinearTwoLink(dict(spec.params), elements=n, modes=modes_for(n) if modes is None else modes,
                              step=step, initial_angles=angles)
     effects = list(spec.effects) + list(extra)
-    return apply_nonlinear_effects(model, effects, where=spec.path or spec.name) if effects else model
+    return apply_effects(model, effects, where=spec.path or spec.name) if effects else model
 
 
 # --------------------------------------------------------------------------- initial angles
@@ -564,3 +525,39 @@ def screen(problem, cands, model0, stop: int, keep: int = SCREEN_KEEP, progress:
     notes = [f"{c.label}: screened out (a linearized step leaves {cost / max(cost0, 1e-300):.3g} of the fit-segment "
              f"residual energy; the {keep} best were fitted)" for cost, c in scored[keep:]]
     return kept, notes
+
+
+def polish(problem: LargeMotionProblem, fit, model0, fine: Callable[[Sequence[dict]], NonlinearTwoLink],
+           iterations: int = 1, progress: Callable[[str], None] | None = None) -> None:
+    """Remove the fit mesh's bias from a fitted effect: the correction re-evaluated at the fitted parameters.
+
+    The fit replays carry y_fine(p0) − y_fit(p0), exact at the nominal p0 only; the discretization error's
+    change with p biases the fit (on a slew, a damping constant by a few tenths of a percent, several
+    noise_std in the joint angles). One defect-correction step re-evaluates the correction at p̂,
+    y_fine(p̂) − y_fit(p̂), and fits again from p̂ (no scan): at its fixed point the corrected fit replay equals
+    the fine one at the fitted parameters. ``fit`` (a :class:`flexsim.judge.candidates.CandidateFit`) is
+    updated in place (parameters, uncertainty, full-record errors).
+    """
+    from flexsim.judge.fit import FitFailure, fit_parameters
+    from flexsim.judge.residuals import rms
+
+    for _ in range(iterations):
+        declaration = [fit.declaration()]
+        coarse = problem.model(fit.candidate, fit.parameters)
+        Y_fit = problem.simulate(coarse) - problem.settings.correction
+        Y_fine, _ = simulate_outputs(fine(declaration), problem.time, problem.U, problem.outputs, problem.m.input_hold)
+        problem.settings.correction = Y_fine - Y_fit
+        try:
+            values, unc, at_bound, R = fit_parameters(problem, fit.candidate, model0, [None], start=fit.parameters,
+                                                      scan=False)
+        except (FitFailure, PluginError, FlexsimError) as exc:
+            if progress:
+                progress(f"  not polished ({exc})")
+            return
+        if progress:
+            shown = ", ".join(f"{n} = {fit.parameters[n]:.5g} -> {v:.5g}" for n, v in values.items())
+            progress(f"polished {fit.candidate.label} with the correction at the fitted values: {shown}")
+        fit.parameters, fit.uncertainty, fit.at_bound = values, unc, at_bound
+        S, Y = problem.sigma, problem.Y
+        fit.full = {c: (rms(R[:, j] * S[j]) / (rms(Y[:, j]) or 1.0), float(rms(R[:, j])))
+                    for j, c in enumerate(problem.outputs)}
