@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from flexsim.cli.common import print_json
-from flexsim.cli.compare import Progress, load_inputs, record_history
+from flexsim.cli.compare import Progress, add_two_link_options, load_inputs, record_history, two_link_options
 from flexsim.errors import FlexsimError, did_you_mean
 from flexsim.files import applied, modelfile
 from flexsim.model.effects import EFFECTS
@@ -41,6 +41,7 @@ def add_parser(sub) -> None:
     p.add_argument("--jobs", type=int, metavar="N",
                    help="worker processes fitting candidates side by side (default: the CPU count, at most 2)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    add_two_link_options(p)
     p.set_defaults(func=run)
 
 
@@ -61,7 +62,7 @@ def run(args) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise FlexsimError(f"--jobs must be >= 1; got {args.jobs}")
     diagnosis = diagnose(spec, meas, names=names, refine=not args.no_refine, modes=not args.no_modes,
-                         progress=progress, workers=args.jobs)
+                         progress=progress, workers=args.jobs, **two_link_options(args))
     applied_path = None
     if args.apply is not None:
         if diagnosis.winner is None:

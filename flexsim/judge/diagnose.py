@@ -324,6 +324,8 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         rep0, conv0, model0 = converged_replay(build_spec, measurement, spec.elements, outputs, tolerance=tolerance,
                                                max_elements=max_elements, refine=refine, progress=say)
         elements = int(model0.elements if large is not None else model0.info.get("elements", spec.elements))
+        if large is not None:
+            large.step = model0.step  # the step the nominal replay converged at
         sigma, _ = channel_scales(measurement, outputs, rep0.channels)
         nominal = compare(model0, measurement, rep0, conv0, spec.name, spec.path or "", modes=modes,
                           replay_modes=False)
@@ -406,7 +408,8 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
                 def build_winner(n: int):
                     return large.build(n, extra)
 
-            rep1, conv1, model1 = converged_replay(build_winner, measurement, elements,
+            start = elements if large is None else max(spec.elements, elements // 2)  # the nonlinear arm: n vs 2n
+            rep1, conv1, model1 = converged_replay(build_winner, measurement, start,
                                                    outputs, tolerance=tolerance, max_elements=max_elements,
                                                    refine=refine, progress=say)
             final = compare(model1, measurement, rep1, conv1, f"{spec.name} + {label}",

@@ -325,11 +325,15 @@ class LargeMotion:
         :class:`ModelChoice`.
     angles
         :class:`InitialAngles` (nonlinear model only).
+    step
+        The integrator step the nominal model converged at (diagnose sets it; later replays start there).
     """
 
     spec: object
     choice: ModelChoice
     angles: InitialAngles | None = None
+    #: integrator step [s] once a converged replay has fixed it (None: the sample interval)
+    step: float | None = None
 
     @property
     def nonlinear(self) -> bool:
@@ -337,7 +341,8 @@ class LargeMotion:
 
     def build(self, elements: int, extra: Sequence[dict] = ()) -> NonlinearTwoLink:
         """The nonlinear model on ``elements`` elements (modes: :func:`modes_for`), with ``extra`` effects."""
-        return nonlinear_model(self.spec, elements, self.angles.values if self.angles else None, extra)
+        return nonlinear_model(self.spec, elements, self.angles.values if self.angles else None, extra,
+                               step=self.step)
 
     def to_dict(self) -> dict:
         return {"model_choice": self.choice.to_dict(),

@@ -291,6 +291,8 @@ def mode_table_markdown(modes: list[dict]) -> str:
 
 def replay_text(comparison) -> str:
     method = comparison.replay_method
+    if comparison.large_motion:
+        return _large_motion_replay_text(comparison)
     lines = [f"- discretization: {method.get('discretization', '-')}, input hold `{method.get('input_hold', '-')}` "
              f"(as the measurement file says), {method.get('elements', '-')} beam elements, {method.get('states', '-')} states"]
     if method.get("nonlinear"):
@@ -300,6 +302,28 @@ def replay_text(comparison) -> str:
                      "measurement on the doubled mesh (and, for nonlinear models, with twice the sub-steps and a "
                      "quarter of the step-doubling tolerance) and reports the RMS difference of each output in units "
                      "of its noise_std; a linear model has no time-step error (exact discretization).")
+    if comparison.skipped:
+        lines.append(f"- measured outputs without a model channel (not compared): {', '.join(comparison.skipped)}")
+    return "\n".join(lines)
+
+
+def _large_motion_replay_text(comparison) -> str:
+    """The replay section of a two-link record replayed by the nonlinear arm (``flexsim.judge.large_motion``)."""
+    from flexsim.judge.large_motion import lines_of
+
+    method = comparison.replay_method
+    data = comparison.large_motion
+    lines = [f"- model: {line}" for line in lines_of(data)[:1]]
+    lines += [f"- initial state: {line}" for line in lines_of(data)[1:]]
+    if method.get("elements") is not None and "model" in method:
+        lines.append(f"- discretization: {method['model']}; {method.get('elements')} Hermite elements and "
+                     f"{method.get('modes')} component modes per link, {method.get('integrator', '-')} "
+                     f"(order {method.get('order', '-')}) at step {method.get('step', float('nan')):g} s, input hold "
+                     f"`{method.get('input_hold', '-')}` (as the measurement file says)")
+    if comparison.convergence is not None:
+        lines.append(f"- convergence check: {comparison.convergence.describe()}. The check replays the same "
+                     "measurement on the doubled mesh (with twice the modes) and with half the step, and reports "
+                     "the RMS difference of each output in units of its noise_std.")
     if comparison.skipped:
         lines.append(f"- measured outputs without a model channel (not compared): {', '.join(comparison.skipped)}")
     return "\n".join(lines)
