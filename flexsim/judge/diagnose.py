@@ -380,6 +380,10 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
             fit.parameters, fit.uncertainty, fit.at_bound, fit.refit = values, unc, at_bound, True
             fit.full = {c: (rms(R[:, j] * S[j]) / (rms(Y[:, j]) or 1.0), float(rms(R[:, j])))
                         for j, c in enumerate(outputs)}
+            if fit is best and large is not None:  # the fit mesh's bias (flexsim.judge.large_motion.polish)
+                large_motion.polish(problem, fit, model0, lambda extra: large.build(elements, extra), progress=say,
+                                    job=job)
+                verdict = best.candidate.name if best.removed >= EXPLAINED and not matched else verdict
             if fit is best and verdict == best.candidate.name:
                 _refine_nuisance(problem, fit, model0, S, Y, outputs, say)
 
@@ -399,7 +403,7 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
                 return modelfile.build(replace(declared, elements=int(n)))
 
             if large is not None:
-                if len(chosen) == 1:  # the fit mesh's bias (flexsim.judge.large_motion.polish)
+                if len(chosen) == 1 and chosen[0] is not best:  # the fit mesh's bias (large_motion.polish)
                     large_motion.polish(problem, chosen[0], model0, lambda extra: large.build(elements, extra),
                                         progress=say)
                 extra = tuple(f.declaration() for f in chosen)

@@ -533,7 +533,7 @@ def screen(problem, cands, model0, stop: int, keep: int = SCREEN_KEEP, progress:
 
 
 def polish(problem: LargeMotionProblem, fit, model0, fine: Callable[[Sequence[dict]], NonlinearTwoLink],
-           iterations: int = 1, progress: Callable[[str], None] | None = None) -> None:
+           iterations: int = 1, progress: Callable[[str], None] | None = None, job=None) -> None:
     """Remove the fit mesh's bias from a fitted effect: the correction re-evaluated at the fitted parameters.
 
     The fit replays carry y_fine(p0) − y_fit(p0), exact at the nominal p0 only; the discretization error's
@@ -541,9 +541,10 @@ def polish(problem: LargeMotionProblem, fit, model0, fine: Callable[[Sequence[di
     noise_std in the joint angles). One defect-correction step re-evaluates the correction at p̂,
     y_fine(p̂) − y_fit(p̂), and fits again from p̂ (no scan): at its fixed point the corrected fit replay equals
     the fine one at the fitted parameters. ``fit`` (a :class:`flexsim.judge.candidates.CandidateFit`) is
-    updated in place (parameters, uncertainty, full-record errors).
+    updated in place (parameters, uncertainty, full-record errors; with ``job``, the held-out judgement too).
+    The problem keeps the new correction: later fits (the search for a set) start from it.
     """
-    from flexsim.judge.fit import FitFailure, fit_parameters
+    from flexsim.judge.fit import FitFailure, fit_parameters, judge
     from flexsim.judge.residuals import rms
 
     for _ in range(iterations):
@@ -566,3 +567,6 @@ def polish(problem: LargeMotionProblem, fit, model0, fine: Callable[[Sequence[di
         S, Y = problem.sigma, problem.Y
         fit.full = {c: (rms(R[:, j] * S[j]) / (rms(Y[:, j]) or 1.0), float(rms(R[:, j])))
                     for j, c in enumerate(problem.outputs)}
+        if job is not None:
+            judged = judge(job, problem, fit.candidate, fit.parameters)
+            fit.removed, fit.heldout, fit.score = judged["removed"], judged["heldout"], judged["score"]
