@@ -69,8 +69,11 @@ MOTION_TOLERANCE = 0.1
 KINDS = ("auto", "linear", "nonlinear")
 #: component modes per link kept for a mesh of N elements: 3 N / 8 (16 -> 6, 32 -> 12; the modes are what converges
 #: slowest: on the example slew 16 elements with 6 and 12 modes differ by 5 noise_std, 16 and 24 elements at 6 modes
-#: by 0.2)
+#: by 0.2), at most :data:`MAX_MODES`
 MODES_PER_ELEMENT = 3 / 8
+#: most component modes per link: on the example slew 32 elements with 12 and 16 modes differ by 0.08 noise_std,
+#: 32 and 48 elements with 16 modes by 0.013; a replay with 24 modes costs about five times one with 16
+MAX_MODES = 16
 #: joint-angle step of the finite-difference column of θ2(0) [rad] (the response is linear in it at this size)
 ANGLE_STEP = 1e-4
 JOINTS = ("joint_angle_1", "joint_angle_2")
@@ -80,7 +83,7 @@ WINDOWS = (0.05, 0.1, 0.2, 0.4)
 
 def modes_for(elements: int) -> int:
     """Component modes per link kept with ``elements`` Hermite elements (:data:`MODES_PER_ELEMENT`, at least 2)."""
-    return max(2, int(round(MODES_PER_ELEMENT * int(elements))))
+    return max(2, min(MAX_MODES, int(round(MODES_PER_ELEMENT * int(elements)))))
 
 
 # --------------------------------------------------------------------------- which model
