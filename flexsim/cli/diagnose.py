@@ -45,6 +45,16 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _builder(diagnosis):
+    """The build that checks the applied file: the nonlinear two-link arm's when the diagnosis used it."""
+    choice = (diagnosis.nominal.large_motion or {}).get("model_choice", {})
+    if choice.get("kind") != "nonlinear":
+        return None
+    from flexsim.judge.large_motion import nonlinear_model
+
+    return nonlinear_model
+
+
 def run(args) -> int:
     # lazy, as in flexsim.cli.compare: scipy.signal and scipy.stats are needed by compare and diagnose only
     from flexsim.judge.diagnose import applied_model_text, diagnose
@@ -72,7 +82,7 @@ def run(args) -> int:
             target = Path(args.apply) if args.apply else applied.default_path(
                 args.model, "+".join(f.candidate.name.replace(":", "_") for f in chosen))
             text = applied_model_text(spec, chosen, args.measurement, name=target.stem, target=target)
-            applied.write_model_text(text, target)
+            applied.write_model_text(text, target, build=_builder(diagnosis))
             applied_path = str(target)
             progress(f"wrote {target}: {spec.name} with {' + '.join(f.candidate.label for f in chosen)}")
     if args.output:

@@ -15,8 +15,11 @@ def default_path(model_path: str | Path, effect: str) -> Path:
     return path.with_name(f"{path.stem}+{effect.replace(':', '_')}.toml")
 
 
-def write_model_text(text: str, target: str | Path) -> Path:
+def write_model_text(text: str, target: str | Path, build=None) -> Path:
     """Write model file `text` to `target` (directories created) and check that it loads and builds.
+
+    ``build`` builds the loaded spec for the check (default :func:`flexsim.files.modelfile.build`; the nonlinear
+    two-link arm's builder when the effects need it).
 
     Raises
     ------
@@ -26,5 +29,5 @@ def write_model_text(text: str, target: str | Path) -> Path:
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     target.write_text(text, encoding="utf-8")
-    modelfile.build(modelfile.load(target))  # the file it wrote must load and build
+    (build or modelfile.build)(modelfile.load(target))  # the file it wrote must load and build
     return target
