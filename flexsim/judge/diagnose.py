@@ -289,6 +289,7 @@ def diagnose(
     wall0 = _time.perf_counter()
     say = progress or (lambda text: None)
     large = large_motion.prepare(spec, measurement, two_link_model, initial_angles, progress=say)
+    chosen_model = large.to_dict() if large is not None else {}
     if large is None or not large.nonlinear:
         large = None
     spec, note = (spec, "") if large else with_measured_configuration(spec, measurement)
@@ -298,7 +299,12 @@ def diagnose(
         workers = min(2, os.cpu_count() or 1)
     pool = _start_pool(workers) if workers > 1 else None
     try:
-        return _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0, large)
+        diagnosis = _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0, large)
+        if chosen_model and large is None:  # a two-link record replayed by the linear model: say so
+            for comparison in (diagnosis.nominal, diagnosis.final):
+                if comparison is not None:
+                    comparison.large_motion = chosen_model
+        return diagnosis
     finally:
         if pool is not None:
             pool.close()

@@ -291,9 +291,10 @@ def mode_table_markdown(modes: list[dict]) -> str:
 
 def replay_text(comparison) -> str:
     method = comparison.replay_method
-    if comparison.large_motion:
+    if comparison.large_motion and comparison.large_motion["model_choice"]["kind"] == "nonlinear":
         return _large_motion_replay_text(comparison)
-    lines = [f"- discretization: {method.get('discretization', '-')}, input hold `{method.get('input_hold', '-')}` "
+    lines = [f"- model: {comparison.large_motion['model_choice']['reason']}"] if comparison.large_motion else []
+    lines += [f"- discretization: {method.get('discretization', '-')}, input hold `{method.get('input_hold', '-')}` "
              f"(as the measurement file says), {method.get('elements', '-')} beam elements, {method.get('states', '-')} states"]
     if method.get("nonlinear"):
         lines.append(f"- nonlinear forces: {method['nonlinear']} (at most {method.get('max_substeps')} sub-steps per sample)")
