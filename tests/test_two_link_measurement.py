@@ -136,7 +136,7 @@ def test_diagnose_names_a_hidden_sensor_gain():
     _check_diagnosis(d, "sensor_gain", "gain", gain, meas, spec)
 
 
-@pytest.mark.slow(reason="a 1 s slew: about 100 s on the 2-core machine")
+@pytest.mark.slow(reason="a 1 s slew: 50 s on the 2-core machine at load 7")
 def test_diagnose_names_hidden_kelvin_voigt_damping():
     from flexsim.judge.diagnose import diagnose
 
@@ -147,7 +147,7 @@ def test_diagnose_names_hidden_kelvin_voigt_damping():
     _check_diagnosis(d, "kelvin_voigt_damping", "c", c, meas, spec)
 
 
-@pytest.mark.slow(reason="a 1 s slew: about 60 s on the 2-core machine")
+@pytest.mark.slow(reason="a 1 s slew: 21 s on the 2-core machine at load 7")
 def test_diagnose_of_the_nominal_arm_is_none():
     from flexsim.judge.diagnose import diagnose
 
