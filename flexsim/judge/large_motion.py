@@ -423,6 +423,8 @@ FIT_ELEMENTS = 8
 SCREEN_KEEP = 3
 #: replays kept in the cache of one fit problem
 CACHE = 256
+#: residual [noise_std] of a fit replay that failed (Newton did not converge at those parameters)
+FAILED_RESIDUAL = 1e6
 
 
 @dataclass
@@ -474,7 +476,14 @@ class LargeMotionProblem(Problem):
         if key not in self._cache:
             if len(self._cache) >= CACHE:
                 self._cache.pop(next(iter(self._cache)))
-            Y, _ = simulate_outputs(arm, self.time[:n], self.U[:n], self.outputs, self.m.input_hold)
+            try:
+                Y, _ = simulate_outputs(arm, self.time[:n], self.U[:n], self.outputs, self.m.input_hold)
+            except FlexsimError as exc:
+                if "replay failed" not in str(exc):
+                    raise
+                # Newton failed at these parameters (e.g. the stiff end of a friction scan): a point the fit
+                # must avoid, not the end of the candidate; FAILED_RESIDUAL noise_std in every sample
+                Y = np.full((n, len(self.outputs)), FAILED_RESIDUAL) * self.sigma[None, :]
             self._cache[key] = Y
             self.evaluations += 1
         gain = np.array([float(model.sensor_gain.get(name, 1.0)) for name in self.outputs])
