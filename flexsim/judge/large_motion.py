@@ -45,6 +45,16 @@ not depend on θ1): its column of the Jacobian is exact without a replay
 (∂θ1 = 1, ∂tip_x = −tip_y, ∂tip_y = tip_x, the rest 0). Their standard
 uncertainties come from the Gauss-Newton normal matrix. Diagnose estimates
 them again with the chosen effects.
+
+**Fits** (:class:`LargeMotionProblem`, :func:`screen`, :func:`polish`). A
+replay costs seconds, a candidate fit tens of replays. The fit replays run on
+:data:`FIT_ELEMENTS` elements with the additive correction
+y_converged(p0) − y_coarse(p0) of the nominal model, so the fit is unbiased to
+first order; every candidate is first screened by one linearized step (one
+sensitivity replay per parameter) and only the :data:`SCREEN_KEEP` most
+promising are fitted; replays are cached by the arm's physics, so sensor gains
+cost none; and the best candidate is polished by one defect-correction step
+(the correction evaluated again at its fitted values on the converged mesh).
 """
 
 from __future__ import annotations
