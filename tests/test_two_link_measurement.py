@@ -136,6 +136,22 @@ def test_diagnose_names_a_hidden_sensor_gain():
     _check_diagnosis(d, "sensor_gain", "gain", gain, meas, spec)
 
 
+def test_diagnose_of_the_nominal_arm_from_unstated_angles_is_none():
+    # the initial angles are not in the description: estimated (a few noise_std off the first samples), and
+    # the nominal arm then matches to the noise
+    from flexsim.judge.diagnose import diagnose
+
+    spec = _spec(8)
+    truth = (0.05 + 2e-5, 0.1 - 3e-5)
+    meas = _slew(spec, 0.5, angles=truth, elements=16, description="synthetic slew", seed=8)
+    d = diagnose(spec, meas, names=["sensor_gain", "kelvin_voigt_damping"], max_elements=16, workers=1)
+    assert d.verdict == "none"
+    angles = d.nominal.large_motion["initial_angles"]
+    assert angles["how"] == "estimated"
+    for value, true, std in zip((angles["theta1"], angles["theta2"]), truth, angles["uncertainty"]):
+        assert abs(value - true) < 4 * std  # a 4-sigma bound of the Gauss-Newton standard uncertainty
+
+
 @pytest.mark.slow(reason="a 1 s slew: 50 s on the 2-core machine at load 7")
 def test_diagnose_names_hidden_kelvin_voigt_damping():
     from flexsim.judge.diagnose import diagnose
