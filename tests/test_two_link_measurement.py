@@ -173,9 +173,9 @@ def test_diagnose_of_the_nominal_arm_is_none():
     assert d.verdict == "none"
 
 
-@pytest.mark.slow(reason="the 4 s, 6-output example through compare and diagnose --apply: several minutes")
+@pytest.mark.slow(reason="the 4 s, 6-output example through diagnose --apply and compare: 184 s at load 2-4")
 def test_cli_on_the_two_link_example(tmp_path, shared):
-    example = shared / "two_link_example.h5"
+    example = shared / "data" / "two_link_example.h5"
     applied = tmp_path / "applied.toml"
     run = [sys.executable, "-m", "flexsim", "diagnose", str(MODELS / "damaren1998.toml"), str(example), "--json",
            "--quiet", "--apply", str(applied)]
