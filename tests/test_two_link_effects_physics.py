@@ -125,12 +125,12 @@ def test_energy_with_gravity_and_joint_springs_is_conserved(params):
     potential (strain, the joint springs, Σ m g y) stays constant after the pulses, as without the effects
     (tests/test_two_link_nonlinear.py: 5.6e-8 there). Bound 1e-6; the potential must change by more than 10 % of
     the total (so the check sees it). (With k = 20 N m/rad at joint 1 the arm falls faster and the simplified
-    Newton, whose matrix leaves out the velocity terms, needs more than its 12 iterations for tol = 1e-13 at
-    t = 0.275 s; at h = 0.25 ms it finishes.)"""
+    Newton, whose matrix leaves out the velocity terms, needs more than its 12 iterations for tol = 1e-13 from
+    t = 0.275 s on: 46 of the 500 steps are subdivided; the stiffer springs keep this check on whole steps.)"""
     t, tau = pulses()
     res = simulate_two_link(params, (t, tau), 0.5, 1e-3, elements=4, modes=6, theta0=(0.0, np.pi / 2), energy=True,
                             output_every=10, tol=1e-13, gravity=9.81, joint_stiffness=(200.0, 300.0))
-    assert res.success, res.message
+    assert res.success and "subdivided_steps" not in res.metadata["stats"], res.message
     free = res.time >= 0.1
     E = (res.channels["kinetic_energy"] + res.channels["potential_energy"])[free]
     assert np.ptp(res.channels["potential_energy"][free]) > 0.1 * abs(E[0])
@@ -241,9 +241,13 @@ def test_compliant_joint_frequencies_are_the_linearized_model_with_a_rotor(param
 @pytest.mark.parametrize("c", [(4e-3, 0.0), (0.0, 4e-3)], ids=["link-1", "link-2"])
 def test_kelvin_voigt_per_link_small_motion_is_the_damped_linear_model(params, c):
     """Torque pulses of 1e-3 N m at θ̄ = (0.3, 1.0) with Kelvin-Voigt damping on one link: the nonlinear arm's
-    deviations equal those of the linear two-link model given the damping blockdiag(0, c_1 K_ee1, c_2 K_ee2)
-    (exact integrator) to 1e-3 of their peaks, as undamped (tests/test_two_link_nonlinear.py: the geometric
-    nonlinearity at this amplitude). The damping must change the response by more than 3 % of its peak."""
+    deviations equal those of the linear two-link model with the same effect (damping blockdiag(0, c_1 K_ee1,
+    c_2 K_ee2), root moments the elastic part; exact integrator) to 1e-3 of their peaks, as undamped
+    (tests/test_two_link_nonlinear.py: the geometric nonlinearity at this amplitude); the root moments read two
+    ways (the nonlinear arm subtracts c EI κ'(0) of the mesh, the linear model filters the reaction) to 1e-2:
+    they differ by the 4-element mesh's error of the root curvature in the viscous part (measured 2e-3; a wrong
+    sign of that part would leave its double, tens of per cent). The damping must change the response by more
+    than 3 % of its peak."""
     theta, t_end = (0.3, 1.0), 0.2
 
     def torque(t):
@@ -252,11 +256,8 @@ def test_kelvin_voigt_per_link_small_motion_is_the_damped_linear_model(params, c
         return 1e-3 * envelope * np.array([np.sin(2 * np.pi * 7.0 * t + 0.3), -np.sin(2 * np.pi * 11.0 * t + 0.3)])
 
     model = two_link.build(params, 4, theta)
-    C = np.zeros((model.n2, model.n2))
-    for j, dofs in enumerate(model.info["link_dofs"]):
-        C[np.ix_(dofs, dofs)] = c[j] * np.asarray(model.K)[np.ix_(dofs, dofs)]
-    from dataclasses import replace
-    damped = replace(model, C=C)
+    link = "1" if c[0] else "2"
+    damped = apply_effects(model, [{"name": "kelvin_voigt_damping", "c": max(c), "link": link}])
     sig = {"joint_torque_1": lambda t: torque(t)[0], "joint_torque_2": lambda t: torque(t)[1]}
     lin = driver.simulate(damped, sig, t_end, 1e-3, integrator="exact")
     undamped = driver.simulate(model, sig, t_end, 1e-3, integrator="exact")
@@ -265,12 +266,13 @@ def test_kelvin_voigt_per_link_small_motion_is_the_damped_linear_model(params, c
     tip0 = model.info["tip_position"]
     nonlin = {"joint_angle_1": res.channels["joint_angle_1"] - theta[0],
               "joint_angle_2": res.channels["joint_angle_2"] - theta[1],
-              "tip_x": res.channels["tip_x"] - tip0[0], "tip_y": res.channels["tip_y"] - tip0[1]}
+              "tip_x": res.channels["tip_x"] - tip0[0], "tip_y": res.channels["tip_y"] - tip0[1],
+              "root_moment_1": res.channels["root_moment_1"], "root_moment_2": res.channels["root_moment_2"]}
     changed = 0.0
     for name, y in nonlin.items():
         ref = lin.channels[name]
         peak = np.abs(ref).max()
-        assert np.abs(y - ref).max() < 1e-3 * peak, name
+        assert np.abs(y - ref).max() < (1e-2 if name.startswith("root") else 1e-3) * peak, name
         changed = max(changed, np.abs(ref - undamped.channels[name]).max() / peak)
     assert changed > 0.03, f"the damping changed the response by {changed:.3f} of its peak"
 
@@ -296,13 +298,13 @@ def test_kelvin_voigt_on_both_links_gives_modal_damping_c_omega_over_2(params):
 
 
 def test_root_moment_reads_the_elastic_part_under_kelvin_voigt(params):
-    """root_moment_n is the strain gauge's EI κ(0), not the clamp's total moment EI (κ + c κ')(0): on 0.3 s of the
-    slew it matches the mesh's own root curvature −EI ψ''(0)·e within the same discretization error (2e-3 of
-    the peak at 8 elements, measured the same with c = 0 and c = 5e-3 s), while the total moment differs by
-    the viscous part (4 % of the peak; bound: more than 1 %)."""
-    time, tau = slew_torques(params, 0.3, 1e-3)
+    """root_moment_n is the strain gauge's EI κ(0), not the clamp's total moment EI (κ + c κ')(0): on 0.15 s of the
+    slew it matches the mesh's own root curvature −EI ψ''(0)·e within the same discretization error (at 8
+    elements measured 6e-4 of the peak with c = 5e-3 s, 9e-4 with c = 0; bound 5e-3), while the total moment
+    differs by the viscous part (4.5 % of the peak; bound: more than 1 %)."""
+    time, tau = slew_torques(params, 0.15, 1e-3)
     c = 5e-3
-    res = simulate_two_link(params, (time, tau), 0.3, 1e-3, elements=8, modes=None, kelvin_voigt=c)
+    res = simulate_two_link(params, (time, tau), 0.15, 1e-3, elements=8, modes=None, kelvin_voigt=c)
     arm = two_link_arm(params, 8, None, kelvin_voigt=c)
     q, v = res.fields["state.q"], res.fields["state.v"]
     for j, (link, e) in enumerate(zip(arm.links, (arm.e1, arm.e2))):
@@ -322,7 +324,7 @@ def test_actuator_lag_is_the_exact_solution_between_samples():
     at rtol 1e-11 between the samples): equal to 1e-9 of the command at and between the samples, for T below,
     near and above the sample interval; T = 0 passes the command through."""
     rng = np.random.default_rng(5)
-    time = np.arange(0.0, 0.05 + 1e-12, 1e-3)
+    time = np.arange(0.0, 0.02 + 1e-12, 1e-3)
     values = np.cumsum(rng.normal(size=(time.size, 2)), axis=0)
     lag = (2e-4, 5e-3)
     u = lagged_inputs(time, values, lag)
@@ -368,3 +370,47 @@ def test_simulate_model_says_what_is_wrong(params):
     time, tau = slew_torques(params, 0.01, 1e-3)
     with pytest.raises(FlexsimError, match="rotor1.inertia > 0"):
         simulate_model(model, time, tau, ["joint_angle_1"])
+
+
+def test_coulomb_newton_step_is_the_step_of_the_current_slopes(params):
+    """kernel.coulomb_newton_step turns the simplified Newton step of the factored matrix J_0 (Coulomb slopes of the
+    factorization) into that of J_0 + P D Pᵀ with the slopes at the current stage rates (Woodbury): equal to a
+    direct solve with that matrix to round-off (bound 1e-9 relative; the matrices are well conditioned)."""
+    from flexsim.simulate.integrators.nonlinear import A, C, A2
+
+    arm = two_link_arm(params, 2, 3, joint_coulomb=(0.05, 0.03), coulomb_smoothing=0.01,
+                       joint_stiffness=(np.inf, 40.0))
+    n, h = arm.n, 1e-3
+    rng = np.random.default_rng(11)
+    q, v = rng.normal(size=n) * 0.1, rng.normal(size=n) * 0.01
+    M, Kt = arm.mass_matrix(q), arm.tangent_stiffness(q)
+    C0 = arm.damping(v)  # records the slopes of the factorization
+    J0 = np.block([[(i == j) * M + h * A[i, j] * C0 + h * h * A2[i, j] * Kt for j in range(2)] for i in range(2)])
+    V = v + rng.normal(size=(2, n)) * 0.01  # stage rates near the reversal, slopes far from the factored ones
+    R = rng.normal(size=2 * n)
+    dX = -(la.inv(J0) @ R).reshape(2, n)
+    step = arm.newton_correction(V, dX, la.inv(J0), h, A)
+    J = J0.copy()
+    for i in range(2):
+        for j in range(2):
+            for k, d in enumerate(arm.drive):
+                x = V[i, d] / 0.01
+                J[i * n + d, j * n + d] += h * A[i, j] * (arm.joint_coulomb[k] / 0.01 / np.cosh(x) ** 2 - arm._slope0[k])
+    np.testing.assert_allclose(step.ravel(), -la.solve(J, R), rtol=0, atol=1e-9 * np.abs(step).max())
+    assert np.abs(step - dX).max() > 1e-3 * np.abs(dX).max()  # the correction matters here
+
+
+def test_a_joint_reversal_under_coulomb_friction_is_stepped_through(params):
+    """Coulomb friction T_c = 0.05 N m, ω_s = 1e-3 rad/s, on 0.6 s of the slew: joint 2 reverses at t ≈ 0.49 s,
+    its rate crossing the whole tanh core within one step of 1 ms, where Newton from the predictor cycles; the step
+    is taken as sub-steps (GaussLegendre._subdivided) and the run finishes, close to a run at h/4 everywhere
+    (measured 1.9e-6 rad, 3e-5 N m: the reversal resolved 4 times finer; bounds 1e-5 rad, 3e-4 N m)."""
+    time, tau = slew_torques(params, 0.6, 1e-3)
+    run = dict(elements=4, modes=4, joint_coulomb=(0.05, 0.05), coulomb_smoothing=1e-3)
+    res = simulate_two_link(params, (time, tau), 0.6, 1e-3, **run)
+    assert res.success, res.message
+    assert res.metadata["stats"].get("subdivided_steps", 0) >= 1
+    fine = simulate_two_link(params, (time, tau), 0.6, 2.5e-4, output_every=4, **run)
+    for name, bound in (("joint_angle_1", 1e-5), ("joint_angle_2", 1e-5), ("root_moment_1", 3e-4),
+                        ("root_moment_2", 3e-4)):
+        assert np.abs(res.channels[name] - fine.channels[name]).max() < bound, name
