@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from flexsim.cli.common import StageProgress, add_jobs_option, jobs_of, print_json
-from flexsim.cli.compare import load_inputs, record_history
+from flexsim.cli.compare import add_two_link_options, load_inputs, record_history, two_link_options
 from flexsim.errors import FlexsimError, did_you_mean
 from flexsim.files import applied, modelfile
 from flexsim.model.effects import EFFECTS
@@ -42,7 +42,18 @@ def add_parser(sub) -> None:
     p.add_argument("--history", metavar="PATH.json",
                    help="comparison history to add the reports to (default: flexsim_history.json beside REPORT_DIR)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    add_two_link_options(p)
     p.set_defaults(func=run)
+
+
+def _builder(diagnosis):
+    """The build that checks the applied file: the nonlinear two-link arm's when the diagnosis used it."""
+    choice = (diagnosis.nominal.large_motion or {}).get("model_choice", {})
+    if choice.get("kind") != "nonlinear":
+        return None
+    from flexsim.judge.large_motion import nonlinear_model
+
+    return nonlinear_model
 
 
 def run(args) -> int:
@@ -60,7 +71,7 @@ def run(args) -> int:
             raise FlexsimError(f"--candidates: unknown effect {unknown[0]!r}{did_you_mean(unknown[0], EFFECTS)}; "
                                f"known: {', '.join(sorted(EFFECTS))}")
     diagnosis = diagnose(spec, meas, names=names, refine=not args.no_refine, modes=not args.no_modes,
-                         progress=progress, workers=jobs_of(args))
+                         progress=progress, workers=jobs_of(args), **two_link_options(args))
     applied_path = None
     if args.apply is not None:
         if diagnosis.winner is None:
@@ -70,7 +81,7 @@ def run(args) -> int:
             target = Path(args.apply) if args.apply else applied.default_path(
                 args.model, "+".join(f.candidate.name.replace(":", "_") for f in chosen))
             text = applied_model_text(spec, chosen, args.measurement, name=target.stem, target=target)
-            applied.write_model_text(text, target)
+            applied.write_model_text(text, target, build=_builder(diagnosis))
             applied_path = str(target)
             progress(f"wrote {target}: {spec.name} with {' + '.join(f.candidate.label for f in chosen)}")
     if args.output:

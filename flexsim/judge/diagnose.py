@@ -75,8 +75,10 @@ from flexsim.files import modelfile
 from flexsim.judge.apply import applied_model_text
 from flexsim.judge.candidates import Candidate, CandidateFit, candidates
 from flexsim.judge.combine import TASKS, Selection, select
+from flexsim.judge import large_motion
 from flexsim.judge.configuration import with_measured_configuration
-from flexsim.judge.compare import Comparison, check_compatible, compare, compared_outputs, finite_json
+from flexsim.judge.compare import (NONLINEAR_MAX_ELEMENTS, Comparison, check_compatible, compare, compared_outputs,
+                                   finite_json)
 from flexsim.judge.fit import (FitFailure, Job, Problem, can_win, channel_ratio, fit_one, fit_parameters, fit_stops,
                                screen_one, stop_one)
 from flexsim.judge.refine import converged_replay
@@ -267,6 +269,8 @@ def diagnose(
     progress: Progress | None = None,
     workers: int | None = None,
     screen: bool = True,
+    two_link_model: str = "auto",
+    initial_angles=None,
 ) -> Diagnosis:
     """Rank the candidate effects by the error they remove on held-out data (module docstring).
 
@@ -290,28 +294,45 @@ def diagnose(
     screen
         Scan every candidate first and fit fully only those that can win (``flexsim.judge.fit.can_win``);
         False fits every candidate fully (the reference the screen is tested against).
+    two_link_model, initial_angles
+        Two-link records: the model (``"auto"`` from the motion, ``"linear"``, ``"nonlinear"``) and the joint
+        angles at t = 0 when known (``flexsim.judge.large_motion``).
     """
     wall0 = _time.perf_counter()
     say = progress or (lambda text: None)
-    spec, note = with_measured_configuration(spec, measurement)
+    large = large_motion.prepare(spec, measurement, two_link_model, initial_angles, progress=say)
+    chosen_model = large.to_dict() if large is not None else {}
+    if large is None or not large.nonlinear:
+        large = None
+    spec, note = (spec, "") if large else with_measured_configuration(spec, measurement)
     if note:
         say(note)
     if workers is None:
         workers = min(2, os.cpu_count() or 1)
     pool = _start_pool(workers) if workers > 1 else None
     try:
-        return _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0, screen)
+        diagnosis = _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0, screen, large)
+        if chosen_model and large is None:  # a two-link record replayed by the linear model: say so
+            for comparison in (diagnosis.nominal, diagnosis.final):
+                if comparison is not None:
+                    comparison.large_motion = chosen_model
+        return diagnosis
     finally:
         if pool is not None:
             pool.close()
 
 
 def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, say, pool, wall0,
-              screen: bool = True) -> Diagnosis:
+              screen: bool = True, large=None) -> Diagnosis:
     where = spec.path or spec.name
 
     def build_spec(n: int) -> Model:
         return modelfile.build(replace(spec, elements=int(n)))
+
+    if large is not None:  # the nonlinear two-link arm (flexsim.judge.large_motion)
+        build_spec = large.build
+        max_elements = min(max_elements, NONLINEAR_MAX_ELEMENTS)
+        modes = False
 
     with blas_threads(1):
         first = build_spec(spec.elements)
@@ -320,7 +341,9 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         say(f"replaying the nominal model {spec.name} ({len(measurement.time)} samples, {len(outputs)} outputs)")
         rep0, conv0, model0 = converged_replay(build_spec, measurement, spec.elements, outputs, tolerance=tolerance,
                                                max_elements=max_elements, refine=refine, progress=say)
-        elements = int(model0.info.get("elements", spec.elements))
+        elements = int(model0.elements if large is not None else model0.info.get("elements", spec.elements))
+        if large is not None:
+            large.step = model0.step  # the step the nominal replay converged at
         sigma, _ = channel_scales(measurement, outputs, rep0.channels)
         nominal = compare(model0, measurement, rep0, conv0, spec.name, spec.path or "", modes=modes,
                           replay_modes=False, progress=say)
@@ -336,15 +359,24 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         heldout0 = channel_ratio(R0[split:])
         full0 = channel_ratio(R0)
         cands, skipped = candidates(model0, outputs, names)
+        fit_settings = None
+        if large is not None:
+            say(f"fit replays on {large_motion.FIT_ELEMENTS} elements with the correction to {elements}")
+            fit_settings = large_motion.fit_settings(large, measurement, outputs, rep0.channels)
         say(f"fit on {measurement.time[0]:.3g}-{t_split:.3g} s, judge on {t_split:.3g}-{measurement.time[-1]:.3g} s; "
             f"{len(cands)} candidates, {elements} elements")
 
         job = Job(spec=spec, measurement=measurement, outputs=list(outputs), sigma=dict(sigma), split=split,
-                   stops=stops, elements=elements, heldout0=heldout0, full0=full0)
+                   stops=stops, elements=elements, heldout0=heldout0, full0=full0, large_motion=fit_settings)
         problem = job.problem()
         token = uuid.uuid4().hex
         runner = _Runner(job, problem, model0, pool, token, say)
-        fits = _fit_all(job, problem, cands, model0, pool, say, screen=screen, token=token)
+        if large is not None:
+            cands, screened = large_motion.screen(problem, cands, problem.base_build([]), split + 1, progress=say)
+            skipped += screened
+        # the screen that stops candidates after their scan was measured on the constrained arm; two-link records
+        # at large motion are screened by large_motion.screen above and fit their few candidates fully
+        fits = _fit_all(job, problem, cands, model0, pool, say, screen=screen and large is None, token=token)
 
         fits.sort(key=lambda f: (bool(f.failure), f.score))
         matched = bool(np.all(full0 <= NOISE_MATCH))
@@ -369,6 +401,10 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
             fit.parameters, fit.uncertainty, fit.at_bound, fit.refit = values, unc, at_bound, True
             fit.full = {c: (rms(R[:, j] * S[j]) / (rms(Y[:, j]) or 1.0), float(rms(R[:, j])))
                         for j, c in enumerate(outputs)}
+            if fit is best and large is not None:  # the fit mesh's bias (flexsim.judge.large_motion.polish)
+                large_motion.polish(problem, fit, model0, lambda extra: large.build(elements, extra), progress=say,
+                                    job=job)
+                verdict = best.candidate.name if best.removed >= EXPLAINED and not matched else verdict
             if fit is best and verdict == best.candidate.name:
                 _refine_nuisance(problem, fit, model0, S, Y, outputs, say)
 
@@ -387,7 +423,18 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
             def build_winner(n: int) -> Model:
                 return modelfile.build(replace(declared, elements=int(n)))
 
-            rep1, conv1, model1 = converged_replay(build_winner, measurement, elements,
+            if large is not None:
+                if len(chosen) == 1 and chosen[0] is not best:  # the fit mesh's bias (large_motion.polish)
+                    large_motion.polish(problem, chosen[0], model0, lambda extra: large.build(elements, extra),
+                                        progress=say)
+                extra = tuple(f.declaration() for f in chosen)
+                large.refit_angles(extra, measurement, outputs, sigma, progress=say)
+
+                def build_winner(n: int):
+                    return large.build(n, extra)
+
+            start = elements if large is None else max(spec.elements, elements // 2)  # the nonlinear arm: n vs 2n
+            rep1, conv1, model1 = converged_replay(build_winner, measurement, start,
                                                    outputs, tolerance=tolerance, max_elements=max_elements,
                                                    refine=refine, progress=say)
             final = compare(model1, measurement, rep1, conv1, f"{spec.name} + {label}",
@@ -410,6 +457,10 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
                                leftover(final, selection, nominal) if selection is not None and final is not None else "")
     seconds = _time.perf_counter() - wall0
     say(f"verdict: {verdict} ({seconds:.1f} s)")
+    if large is not None:
+        nominal.large_motion = large.to_dict()
+        if final is not None:
+            final.large_motion = large.to_dict()
     return Diagnosis(verdict=verdict, winner=winner, ranking=fits, nominal=nominal, final=final, split_time=t_split,
                      elements=elements, outputs=list(outputs), noise=dict(sigma), heldout_nominal=heldout_nominal,
                      description=description, model_name=spec.name, seconds=seconds, skipped=skipped,
