@@ -6,10 +6,10 @@ Runs scenarios/damaren1998_mu_tip_pd.toml (rigid feed-forward + μ-tip PD, μ = 
 h = 1 ms) on the exudyn backend with ANCF cable links and with geometrically exact links, for
 each mesh, the controller called from the pre-step hook (and, with ``--implicit``, from load
 user functions at every Newton iteration). Prints the wall time, steps per second, Newton
-iterations per step, Jacobian updates and the end-effector error at 10 s. The custom backend
-has no row: its two-link model is the arm linearized about one configuration, which cannot
-follow the 90° slew (it would need the nonlinear inertia terms the exudyn model has), and
-the μ-tip law is nonlinear (no linear realization for the implicit custom integrator).
+iterations per step, Jacobian updates and the end-effector error at 10 s. The custom backend's
+nonlinear two-link arm runs the same scenario (``solver.backend = "custom"``, ``solver.model =
+"nonlinear"``); its comparison with a refined exudyn run and the wall-time ratio are printed by
+``benchmarks/damaren1998_runs.py`` (docs/two_link_nonlinear.md, "Closed-loop runs").
 """
 
 from __future__ import annotations

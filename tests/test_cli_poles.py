@@ -39,5 +39,5 @@ def test_open_loop_shows_the_plant_modes(capsys):
 def test_exudyn_only_controller_is_named_and_no_exudyn_advice(capsys):
     assert main(["poles", str(REPO / "scenarios" / "damaren1998_mu_tip_pd.toml"), "--count", "2"]) == 0
     out = capsys.readouterr().out
-    assert "'mu_tip_pd' runs only in the exudyn backend" in out
+    assert "'mu_tip_pd' runs only on the nonlinear arm" in out
     assert "solver.backend" not in out and "exact (eq. 56)" not in out

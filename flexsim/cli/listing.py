@@ -23,8 +23,9 @@ KINDS = ("controllers", "effects", "integrators", "arms", "signals", "backends")
 
 #: What each backend is (docs/architecture.md).
 BACKEND_NOTES = {
-    "custom": "flexsim's own linear FE model and Newmark-family integrators (controllers closed into the implicit "
-              "system); always available",
+    "custom": "flexsim's own FE models: the linear arms with Newmark-family and exact integrators (linear "
+              "controllers closed into the implicit system), and the nonlinear two-link arm at large motion "
+              "(solver.model = \"nonlinear\", Gauss-Legendre, its controller in the stage equations); always available",
     "exudyn": "the exudyn multibody code: ANCF beams, nonlinear large motion, controllers called from its pre-step "
               "hook; optional dependency",
 }

@@ -7,9 +7,10 @@ What it can do depends on the scenario (:func:`scope`):
 * another controller that closes a linear loop: its closed-loop poles (no
   exact column: no exact solution is known);
 * no controller: the open-loop plant's poles (its undamped modes, ±jω);
-* a controller that runs only in the exudyn backend on the nonlinear arm
-  (Damaren's feed-forward and μ-tip PD): no linear loop exists, so it says so
-  and shows the plant's poles about its linearization instead.
+* a controller that runs only on the nonlinear arm (Damaren's feed-forward and
+  μ-tip PD, on the exudyn backend or the custom backend's nonlinear two-link
+  arm): no linear loop exists, so it says so and shows the plant's poles about
+  its linearization instead.
 """
 
 from __future__ import annotations
@@ -45,7 +46,8 @@ def scope(controller: str, closed: str, exact: bool) -> tuple[str, str]:
     if not controller:
         return "open_loop", "open loop (no controller): the plant's poles, its undamped modes at ±jω"
     if not closed:
-        return "not_linear", (f"controller {controller!r} runs only in the exudyn backend on the nonlinear arm, so "
+        return "not_linear", (f"controller {controller!r} runs only on the nonlinear arm (exudyn, or the custom backend's "
+                              "nonlinear two-link arm), so "
                               "there is no linear loop to take poles of; shown: the plant's poles about "
                               "its linearization (flexsim run simulates the loop itself)")
     if exact:
