@@ -188,3 +188,43 @@ def test_cli_on_the_two_link_example(tmp_path, shared):
     result = json.loads(out.stdout)
     assert result["two_link"]["model_choice"]["kind"] == "nonlinear"
     assert all(ch["error_noise"] < 1.5 for ch in result["channels"].values())
+
+
+#: one hidden effect of the two-link list each: (declaration without the value, fitted parameter, log-uniform range
+#: within physical bounds: a few noise_std of effect at the low end, well inside the parameter's bounds at the high)
+HIDDEN = {
+    "gravity": ({"name": "gravity"}, "g", (0.2, 2.0)),
+    "viscous_joint_1": ({"name": "joint_viscous_friction", "joint": "1"}, "b", (1e-3, 1e-2)),
+    "viscous_all": ({"name": "joint_viscous_friction", "joint": "all"}, "b", (1e-3, 1e-2)),
+    "coulomb_joint_2": ({"name": "joint_coulomb_friction", "joint": "2"}, "torque", (2e-3, 1e-2)),
+    "compliance_joint_1": ({"name": "joint_compliance", "joint": "1"}, "k", (20.0, 200.0)),
+    "kelvin_voigt_link_2": ({"name": "kelvin_voigt_damping", "link": "2"}, "c", (2e-4, 1e-3)),
+    "lag_all": ({"name": "actuator_lag", "input": "all"}, "time_constant", (1e-3, 5e-3)),
+    "tip2_mass": ({"name": "parameter:tip2.mass"}, "value", (1.05, 1.2)),
+    "link1_EI": ({"name": "parameter:link1.EI"}, "value", (0.8, 0.95)),
+}
+
+
+#: the cases of the default suite (about 10 s each on the idle 2-core machine); the others are marked slow
+DEFAULT_HIDDEN = ("gravity", "lag_all")
+
+
+@pytest.mark.parametrize("case", [
+    pytest.param(case, marks=() if case in DEFAULT_HIDDEN else pytest.mark.slow(
+        reason="one 1 s slew through the whole two-link catalog per case: 9-16 s each on the idle 2-core machine"))
+    for case in sorted(HIDDEN)])
+def test_diagnose_names_each_hidden_two_link_effect(case):
+    """Every effect of the two-link list hidden at a random value in its range (seeded by the case): diagnose names
+    the effect with its option (the joint, link or input), recovers the value within 10 % and the applied model
+    matches within 1.5 noise_std (``_check_diagnosis``)."""
+    from flexsim.judge.diagnose import diagnose
+
+    declaration, key, (lo, hi) = HIDDEN[case]
+    rng = np.random.default_rng(sum(map(ord, case)))
+    value = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+    spec = _spec(8)
+    meas = _slew(spec, 1.0, [{**declaration, key: value}])
+    d = diagnose(spec, meas, max_elements=32)
+    _check_diagnosis(d, declaration["name"], key, value, meas, spec)
+    options = {k: v for k, v in declaration.items() if k != "name"}
+    assert {k: d.effects[0].candidate.options.get(k) for k in options} == options
