@@ -147,22 +147,31 @@ def test_nonlinear_replay_converges():
 
 
 @pytest.mark.parametrize("hold", ["linear", "zero_order"])
-def test_compiled_friction_replay_takes_the_python_steps(hold, monkeypatch):
-    """The compiled replay of the tanh friction law (flexsim.simulate.nonlinear_kernel) takes the same sub-steps
-    as the Python stepper (equal counts: the same decisions) and gives the same outputs to round-off. Tolerance
-    1e-9 of each channel's peak: the two sum the step map's products in different orders, and the contact force
-    is a difference of states about 1e3 times larger than itself at this mesh (measured 5e-9 on the example's
-    32-element arm, 1e-11 here)."""
+@pytest.mark.parametrize("form", ["modal", "dense"])
+def test_compiled_friction_replay_takes_the_python_steps(hold, form, monkeypatch):
+    """The compiled replay of the tanh friction law (flexsim.simulate.nonlinear_kernel), in the eigenvector basis
+    of the step map and with the dense map, takes the same sub-steps as the Python stepper (equal counts: the same
+    decisions) and gives the same outputs to round-off: 1e-9 of each channel's peak for the dense form (the two sum
+    the products in different orders; measured 1e-11 here, 5e-9 on the example's 32-element arm), 1e-7 for the
+    modal one (round-off amplified by the eigenvectors' condition, ~1e7 from the scales of positions and rates;
+    measured 2e-8 on the 32-element arm), both far below any sensor noise (the example's: 2e-4 of the peak)."""
     from flexsim.model.effects.hub import CoulombTorque
+    from flexsim.simulate import nonlinear
 
+    if form == "dense":
+        monkeypatch.setattr(nonlinear, "MODAL_CONDITION", 0.0)
     model = apply_effects(arm(4), [{"name": "hub_coulomb_friction", "torque": 0.05, "smoothing": 1e-3}])
     t = np.arange(0.0, 0.3 + 1e-12, 1e-3)
     U = torque(t)[:, None]
+    ss = state_space(model, OUTPUTS)
+    stepper = nonlinear._NonlinearStepper(ss, 1e-3, hold, 128, 1e-3, 1e-2)
+    assert (nonlinear._modal_levels(stepper.fast_levels, ss, 1) is not None) == (form == "modal")
     compiled, how = simulate_outputs(model, t, U, OUTPUTS, hold=hold)
     monkeypatch.setattr(CoulombTorque, "compiled_law", None)
     python, how_python = simulate_outputs(model, t, U, OUTPUTS, hold=hold)
     assert how["substeps_taken"] == how_python["substeps_taken"] > t.size  # intervals were bisected
-    np.testing.assert_allclose(compiled, python, rtol=0, atol=1e-9 * np.abs(python).max(axis=0).min())
+    tol = 1e-7 if form == "modal" else 1e-9
+    np.testing.assert_allclose(compiled, python, rtol=0, atol=tol * np.abs(python).max(axis=0).min())
 
 
 def test_example_residuals(shared):

@@ -221,19 +221,73 @@ def nonlinear_response(ss: StateSpace, time: np.ndarray, U: np.ndarray, x0: np.n
 def _compiled_response(stepper: _NonlinearStepper, ss: StateSpace, U: np.ndarray, x0: np.ndarray,
                        f0: float) -> tuple[np.ndarray, int]:
     """:func:`nonlinear_response` of one tanh friction force by the compiled stepper
-    (:mod:`flexsim.simulate.nonlinear_kernel`): the same steps and decisions, as loops."""
+    (:mod:`flexsim.simulate.nonlinear_kernel`): the same steps and decisions, as loops; in the eigenvector basis
+    of the step map where it is well enough conditioned (:data:`MODAL_CONDITION`: each sub-step then costs O(n)),
+    else with the dense step map (O(n²) a sub-step)."""
     from flexsim.simulate import nonlinear_kernel
 
     levels = stepper.fast_levels
+    force = stepper.force
+    rate_scale = float(stepper.rate_scale[0]) if stepper.rate_scale is not None else -1.0
+    modal = _modal_levels(levels, ss, U.shape[1])
+    if modal is not None:
+        V, W, LAM, G0, G1, F0, GF1, ev = modal
+        Y, count = nonlinear_kernel.replay_modal(
+            LAM, G0, G1, F0, GF1, ev, np.array([lev[3] for lev in levels]),
+            np.ascontiguousarray(ss.C @ V), np.ascontiguousarray(ss.D, dtype=float),
+            np.ascontiguousarray(ss.D_f[:, 0], dtype=float), np.ascontiguousarray(U), np.ascontiguousarray(W @ x0),
+            f0, stepper.depth, stepper.hold == "linear", stepper.change, stepper.tol, rate_scale,
+            float(force.torque), float(force.smoothing))
+        stepper.substeps = int(count)
+        return Y, int(count)
     Ms = np.ascontiguousarray(np.stack([lev[0] for lev in levels]))
     GF1 = np.ascontiguousarray(np.stack([lev[1] for lev in levels]))
     EV = np.ascontiguousarray(np.stack([lev[2] for lev in levels]))
     PV = np.array([lev[3] for lev in levels])
-    force = stepper.force
-    rate_scale = float(stepper.rate_scale[0]) if stepper.rate_scale is not None else -1.0
     Y, count = nonlinear_kernel.replay(
         Ms, GF1, EV, PV, np.ascontiguousarray(ss.C, dtype=float), np.ascontiguousarray(ss.D, dtype=float),
         np.ascontiguousarray(ss.D_f[:, 0], dtype=float), np.ascontiguousarray(U), x0, f0, stepper.depth,
         stepper.hold == "linear", stepper.change, stepper.tol, rate_scale, float(force.torque), float(force.smoothing))
     stepper.substeps = int(count)
     return Y, int(count)
+
+
+#: largest condition number of the eigenvectors for the modal form of the friction replay (else the dense one).
+#: Most of it is the scale between positions and rates (about 9e6 for the 32-element constrained arm, 8e2 once
+#: balanced); there the modal replay differs from the dense one by about 1e-8 of each output's peak, four orders
+#: below the sensor noise of the example (hub angle: 2e-4 of its peak)
+MODAL_CONDITION = 1e8
+
+
+def _modal_levels(levels, ss: StateSpace, nu: int):
+    """The step maps of every level in the eigenvector basis of the finest one: (V, W = V^-1, eigenvalues of each
+    level, its input columns, the rate row), or None where the basis is ill-conditioned or does not diagonalize a
+    coarser level to round-off (then the dense form is used).
+
+    A level's transition is the finest one's power (two steps composed per level), so one eigen-decomposition
+    serves all; each level is transformed as built (W P_d V), not recomputed from powers, and its off-diagonal
+    part must vanish to 1e-9 of its diagonal."""
+    finest = levels[-1][0]
+    nx = finest.shape[0]
+    try:
+        mu, V = np.linalg.eig(finest[:, :nx])
+        if not np.all(np.isfinite(mu)) or np.linalg.cond(V) > MODAL_CONDITION:
+            return None
+        W = np.linalg.inv(V)
+    except np.linalg.LinAlgError:
+        return None
+    LAM, G0, G1, F0, GF1 = [], [], [], [], []
+    for M, gf1, ev, pv in levels:
+        D = W @ M[:, :nx] @ V
+        lam = np.diag(D).copy()
+        if np.max(np.abs(D - np.diag(lam))) > 1e-9 * max(np.max(np.abs(lam)), 1e-300):
+            return None
+        LAM.append(lam)
+        G0.append(W @ M[:, nx:nx + nu])
+        G1.append(W @ M[:, nx + nu:nx + 2 * nu])
+        F0.append(W @ M[:, nx + 2 * nu])
+        GF1.append(W @ gf1)
+    ev = np.ascontiguousarray(levels[0][2] @ V)
+    return (V, W, np.ascontiguousarray(np.array(LAM)), np.ascontiguousarray(np.array(G0)),
+            np.ascontiguousarray(np.array(G1)), np.ascontiguousarray(np.array(F0)), np.ascontiguousarray(np.array(GF1)),
+            ev)
