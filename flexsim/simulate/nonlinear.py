@@ -17,7 +17,9 @@ again with twice the sub-steps and a quarter of the tolerance
 
 from __future__ import annotations
 
+import hashlib
 import math
+from collections import OrderedDict
 
 import numpy as np
 
@@ -102,6 +104,23 @@ def _solve_rate_force(force, t: float, v_pred: float, p_v: float, tol: float = 1
     return force.rate_force(t, v)[0]
 
 
+#: sub-step maps of the latest models replayed, by their linear part (:func:`_maps_key`): a fit that changes only
+#: the force (a friction torque) builds them once, not once per replay
+_MAPS: "OrderedDict[tuple, dict]" = OrderedDict()
+#: how many models' maps are kept (each ~ (depth + 1) n² numbers)
+MAPS_KEPT = 4
+
+
+def _maps_key(ss: StateSpace, h: float, hold: str, depth: int) -> tuple:
+    """What the sub-step maps depend on: the linear part (A, B, B_f, E), the sample interval, hold and depth."""
+    digest = hashlib.blake2b(digest_size=16)
+    for a in (ss.A, ss.B, ss.B_f, ss.E):
+        a = np.ascontiguousarray(a, dtype=float)
+        digest.update(str(a.shape).encode())
+        digest.update(a.tobytes())
+    return digest.hexdigest(), float(h), hold, int(depth)
+
+
 class _NonlinearStepper:
     """Sample intervals of a model with nonlinear forces (module docstring).
 
@@ -123,6 +142,21 @@ class _NonlinearStepper:
         depth = max(0, int(round(math.log2(max(1, int(substeps))))))
         self.depth = depth
         nf = ss.B_f.shape[1]
+        key = _maps_key(ss, h, hold, depth)
+        cached = _MAPS.get(key)
+        if cached is not None:
+            _MAPS.move_to_end(key)
+        self.key = key
+        self.fast = nf == 1 and hasattr(ss.forces[0], "rate_force") and hasattr(ss.forces[0], "scale")
+        if self.fast:
+            self.force = ss.forces[0]
+        self.scale = max((abs(getattr(f, "scale", 0.0)) for f in ss.forces), default=0.0)
+        rates = [getattr(force, "rate_scale", None) for force in ss.forces for _ in force.dofs]
+        self.rate_scale = None if any(r is None for r in rates) or not rates else np.array(rates, dtype=float)
+        self.substeps = 0
+        if cached is not None:
+            self.levels, self.fast_levels = cached["levels"], cached["fast_levels"]
+            return
         tau = h / 2**depth
         Phi, G0, G1 = discretize(ss.A, ss.B, tau, hold)
         _, Gf0, Gf1 = discretize(ss.A, ss.B_f, tau, "linear")
@@ -140,16 +174,14 @@ class _NonlinearStepper:
             H1 = 0.5 * (P @ F1 + F0) + F1
             levels[d] = (P @ P, B0, B1, H0, H1)
         self.levels = [lev + (ss.E @ lev[4],) for lev in levels]
-        self.fast = nf == 1 and hasattr(ss.forces[0], "rate_force") and hasattr(ss.forces[0], "scale")
+        self.fast_levels = None
         if self.fast:
             # one matrix product per step: [Phi | G0 | G1 | Gf0] @ (x, u_a, u_b, f)
             self.fast_levels = [(np.hstack([P, A0, A1, F0]), F1[:, 0].copy(), ss.E[1].copy(), float((ss.E[1] @ F1)[0]))
                                 for P, A0, A1, F0, F1, _ in self.levels]
-            self.force = ss.forces[0]
-        self.scale = max((abs(getattr(f, "scale", 0.0)) for f in ss.forces), default=0.0)
-        rates = [getattr(force, "rate_scale", None) for force in ss.forces for _ in force.dofs]
-        self.rate_scale = None if any(r is None for r in rates) or not rates else np.array(rates, dtype=float)
-        self.substeps = 0
+        _MAPS[key] = {"levels": self.levels, "fast_levels": self.fast_levels}
+        while len(_MAPS) > MAPS_KEPT:
+            _MAPS.popitem(last=False)
 
     def solve(self, t: float, s_pred: np.ndarray, P: np.ndarray) -> np.ndarray:
         if self.fast:
@@ -229,7 +261,13 @@ def _compiled_response(stepper: _NonlinearStepper, ss: StateSpace, U: np.ndarray
     levels = stepper.fast_levels
     force = stepper.force
     rate_scale = float(stepper.rate_scale[0]) if stepper.rate_scale is not None else -1.0
-    modal = _modal_levels(levels, ss, U.shape[1])
+    entry = _MAPS.get(stepper.key)
+    if entry is not None and ("modal", MODAL_CONDITION) in entry:
+        modal = entry["modal", MODAL_CONDITION]
+    else:
+        modal = _modal_levels(levels, ss, U.shape[1])
+        if entry is not None:
+            entry["modal", MODAL_CONDITION] = modal
     if modal is not None:
         V, W, LAM, G0, G1, F0, GF1, ev = modal
         Y, count = nonlinear_kernel.replay_modal(
