@@ -174,6 +174,23 @@ def test_compiled_friction_replay_takes_the_python_steps(hold, form, monkeypatch
     np.testing.assert_allclose(compiled, python, rtol=0, atol=tol * np.abs(python).max(axis=0).min())
 
 
+def test_friction_maps_cached_for_another_force_serve_the_scalar_path(monkeypatch):
+    """The sub-step maps are cached by the model's linear part: a first replay whose force has no scalar rate law
+    (the generic Newton path) must not leave the next one, with the scalar law, without its stacked maps."""
+    from flexsim.model.effects.hub import CoulombTorque
+    from flexsim.simulate import nonlinear
+
+    monkeypatch.setattr(nonlinear, "_MAPS", type(nonlinear._MAPS)())
+    model = apply_effects(arm(4), [{"name": "hub_coulomb_friction", "torque": 0.05, "smoothing": 1e-3}])
+    t = np.arange(0.0, 0.1 + 1e-12, 1e-3)
+    U = torque(t)[:, None]
+    with monkeypatch.context() as m:
+        m.delattr(CoulombTorque, "rate_force")  # the generic path
+        generic, _ = simulate_outputs(model, t, U, OUTPUTS)
+    scalar, _ = simulate_outputs(model, t, U, OUTPUTS)
+    np.testing.assert_allclose(scalar, generic, rtol=0, atol=1e-6 * np.abs(generic).max(axis=0).min())
+
+
 def test_example_residuals(shared):
     """shared/data/README.md: nominal residual 2.4e-2 / 209, 0.20 / 97, 5.7e-2 / 25; with Kelvin-Voigt
     c = 2.5e-3 s at the noise (1.00-1.02 noise_std); 40 elements, as the README says."""

@@ -155,7 +155,10 @@ class _NonlinearStepper:
         self.rate_scale = None if any(r is None for r in rates) or not rates else np.array(rates, dtype=float)
         self.substeps = 0
         if cached is not None:
-            self.levels, self.fast_levels = cached["levels"], cached["fast_levels"]
+            self.levels = cached["levels"]
+            if self.fast and cached["fast_levels"] is None:  # first built for a force without the scalar path
+                cached["fast_levels"] = self._fast_levels(ss)
+            self.fast_levels = cached["fast_levels"] if self.fast else None
             return
         tau = h / 2**depth
         Phi, G0, G1 = discretize(ss.A, ss.B, tau, hold)
@@ -174,14 +177,15 @@ class _NonlinearStepper:
             H1 = 0.5 * (P @ F1 + F0) + F1
             levels[d] = (P @ P, B0, B1, H0, H1)
         self.levels = [lev + (ss.E @ lev[4],) for lev in levels]
-        self.fast_levels = None
-        if self.fast:
-            # one matrix product per step: [Phi | G0 | G1 | Gf0] @ (x, u_a, u_b, f)
-            self.fast_levels = [(np.hstack([P, A0, A1, F0]), F1[:, 0].copy(), ss.E[1].copy(), float((ss.E[1] @ F1)[0]))
-                                for P, A0, A1, F0, F1, _ in self.levels]
+        self.fast_levels = self._fast_levels(ss) if self.fast else None
         _MAPS[key] = {"levels": self.levels, "fast_levels": self.fast_levels}
         while len(_MAPS) > MAPS_KEPT:
             _MAPS.popitem(last=False)
+
+    def _fast_levels(self, ss: StateSpace) -> list:
+        # one matrix product per step: [Phi | G0 | G1 | Gf0] @ (x, u_a, u_b, f)
+        return [(np.hstack([P, A0, A1, F0]), F1[:, 0].copy(), ss.E[1].copy(), float((ss.E[1] @ F1)[0]))
+                for P, A0, A1, F0, F1, _ in self.levels]
 
     def solve(self, t: float, s_pred: np.ndarray, P: np.ndarray) -> np.ndarray:
         if self.fast:
