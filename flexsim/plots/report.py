@@ -63,28 +63,27 @@ def _draw_one(index: int) -> None:
 
 
 def _draw_pending(workers: int | None = None) -> None:
-    """Draw the queued figures, in forked processes side by side where the platform forks (Linux).
+    """Draw the queued figures, side by side in forked workers of the one pool (:class:`flexsim.pool.Pool`).
 
     Drawing is most of a report's cost (about 0.3 s per figure, 1 s for the frequency responses, 16-21 figures
-    in a diagnose report); the figures are independent, so they are drawn by ``workers`` processes (default: the
-    cores this process may use, at most 4), each inheriting the queued data by the fork. One process draws them
-    where fork is not available, or for a handful of figures.
+    in a diagnose report: 5.4 s in one process, 2.9 s in two on the idle 2-core machine); the figures are
+    independent, so they are drawn by ``workers`` processes (default: the cores this process may use, at most
+    4), each inheriting the queued data by the fork (a task sends only its index: the data need not pickle).
+    One process draws them where fork is not available, or for a handful of figures.
     """
     import multiprocessing
 
-    from flexsim.pool import blas_threads, default_jobs
+    from flexsim.pool import Pool, default_jobs
 
-    jobs = list(range(len(_PENDING)))
     workers = min(4, default_jobs()) if workers is None else int(workers)
+    if workers < 2 or len(_PENDING) <= 3 or "fork" not in multiprocessing.get_all_start_methods():
+        workers = 0  # in the calling process
+    # longest first (the frequency responses), then the rest as workers free up
+    order = sorted(range(len(_PENDING)), key=lambda i: _PENDING[i][1] is not frf_figure)
     try:
-        if workers > 1 and len(jobs) > 3 and "fork" in multiprocessing.get_all_start_methods():
-            with blas_threads(1), multiprocessing.get_context("fork").Pool(min(workers, len(jobs))) as pool:
-                # longest first (the frequency responses), then the rest as workers free up
-                order = sorted(jobs, key=lambda i: _PENDING[i][1] is not frf_figure)
-                pool.map(_draw_one, order, chunksize=1)
-        else:
-            for i in jobs:
-                _draw_one(i)
+        with Pool(min(workers, len(order)), start="fork") as pool:
+            for _ in pool.batches(_draw_one, [(i,) for i in order]):
+                pass
     finally:
         _PENDING.clear()
 
