@@ -149,12 +149,12 @@ def test_nonlinear_replay_converges():
 @pytest.mark.parametrize("hold", ["linear", "zero_order"])
 @pytest.mark.parametrize("form", ["modal", "dense"])
 def test_compiled_friction_replay_takes_the_python_steps(hold, form, monkeypatch):
-    """The compiled replay of the tanh friction law (flexsim.simulate.nonlinear_kernel), in the eigenvector basis
-    of the step map and with the dense map, takes the same sub-steps as the Python stepper (equal counts: the same
-    decisions) and gives the same outputs to round-off: 1e-9 of each channel's peak for the dense form (the two sum
-    the products in different orders; measured 1e-11 here, 5e-9 on the example's 32-element arm), 1e-7 for the
-    modal one (round-off amplified by the eigenvectors' condition, ~1e7 from the scales of positions and rates;
-    measured 2e-8 on the 32-element arm), both far below any sensor noise (the example's: 2e-4 of the peak)."""
+    """The compiled replay of the tanh friction law (flexsim.simulate.nonlinear_kernel, in the eigenvector basis of
+    the step map) takes the same sub-steps as the Python stepper (equal counts: the same decisions) and gives the
+    same outputs to round-off: 1e-7 of each channel's peak (round-off amplified by the eigenvectors' condition,
+    ~1e7 from the scales of positions and rates; measured 2e-8 on the 32-element arm), far below any sensor noise
+    (the example's: 2e-4 of the peak). Where the basis is refused ("dense": the threshold set to 0) the dense
+    Python stepper runs, 1e-9 the bound there."""
     from flexsim.model.effects.hub import CoulombTorque
     from flexsim.simulate import nonlinear
 

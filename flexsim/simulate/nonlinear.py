@@ -245,7 +245,9 @@ def nonlinear_response(ss: StateSpace, time: np.ndarray, U: np.ndarray, x0: np.n
     x = np.asarray(x0, dtype=float).copy()
     f = _force_eval(ss, time[0], ss.E @ x)[0]  # the forces do not depend on the accelerations
     if stepper.fast and getattr(stepper.force, "compiled_law", None) == "tanh":
-        return _compiled_response(stepper, ss, np.asarray(U, dtype=float), x, float(f[0]))
+        compiled = _compiled_response(stepper, ss, np.asarray(U, dtype=float), x, float(f[0]))
+        if compiled is not None:
+            return compiled
     Y[0] = ss.C @ x + ss.D @ U[0] + ss.D_f @ f
     for k in range(n - 1):
         x, f = stepper.interval(x, f, time[k], h, U[k], U[k + 1])
@@ -255,11 +257,11 @@ def nonlinear_response(ss: StateSpace, time: np.ndarray, U: np.ndarray, x0: np.n
 
 
 def _compiled_response(stepper: _NonlinearStepper, ss: StateSpace, U: np.ndarray, x0: np.ndarray,
-                       f0: float) -> tuple[np.ndarray, int]:
+                       f0: float) -> tuple[np.ndarray, int] | None:
     """:func:`nonlinear_response` of one tanh friction force by the compiled stepper
     (:mod:`flexsim.simulate.nonlinear_kernel`): the same steps and decisions, as loops; in the eigenvector basis
-    of the step map where it is well enough conditioned (:data:`MODAL_CONDITION`: each sub-step then costs O(n)),
-    else with the dense step map (O(n²) a sub-step)."""
+    of the step map (each sub-step O(n)); None where that basis is ill-conditioned (:data:`MODAL_CONDITION`):
+    the Python stepper runs then."""
     from flexsim.simulate import nonlinear_kernel
 
     levels = stepper.fast_levels
@@ -274,7 +276,7 @@ def _compiled_response(stepper: _NonlinearStepper, ss: StateSpace, U: np.ndarray
             entry["modal", MODAL_CONDITION] = modal
     if modal is not None:
         V, W, LAM, G0, G1, F0, GF1, ev = modal
-        Y, count = nonlinear_kernel.replay_modal(
+        Y, count = nonlinear_kernel.replay(
             LAM, G0, G1, F0, GF1, ev, np.array([lev[3] for lev in levels]),
             np.ascontiguousarray(ss.C @ V), np.ascontiguousarray(ss.D, dtype=float),
             np.ascontiguousarray(ss.D_f[:, 0], dtype=float), np.ascontiguousarray(U), np.ascontiguousarray(W @ x0),
@@ -282,21 +284,12 @@ def _compiled_response(stepper: _NonlinearStepper, ss: StateSpace, U: np.ndarray
             float(force.torque), float(force.smoothing))
         stepper.substeps = int(count)
         return Y, int(count)
-    Ms = np.ascontiguousarray(np.stack([lev[0] for lev in levels]))
-    GF1 = np.ascontiguousarray(np.stack([lev[1] for lev in levels]))
-    EV = np.ascontiguousarray(np.stack([lev[2] for lev in levels]))
-    PV = np.array([lev[3] for lev in levels])
-    Y, count = nonlinear_kernel.replay(
-        Ms, GF1, EV, PV, np.ascontiguousarray(ss.C, dtype=float), np.ascontiguousarray(ss.D, dtype=float),
-        np.ascontiguousarray(ss.D_f[:, 0], dtype=float), np.ascontiguousarray(U), x0, f0, stepper.depth,
-        stepper.hold == "linear", stepper.change, stepper.tol, rate_scale, float(force.torque), float(force.smoothing))
-    stepper.substeps = int(count)
-    return Y, int(count)
+    return None
 
 
-#: largest condition number of the eigenvectors for the modal form of the friction replay (else the dense one).
+#: largest condition number of the eigenvectors for the compiled modal replay of friction (else the Python one).
 #: Most of it is the scale between positions and rates (about 9e6 for the 32-element constrained arm, 8e2 once
-#: balanced); there the modal replay differs from the dense one by about 1e-8 of each output's peak, four orders
+#: balanced); there the modal replay differs from the Python (dense) stepper by about 1e-8 of each output's peak, four orders
 #: below the sensor noise of the example (hub angle: 2e-4 of its peak)
 MODAL_CONDITION = 1e8
 
@@ -304,7 +297,7 @@ MODAL_CONDITION = 1e8
 def _modal_levels(levels, ss: StateSpace, nu: int):
     """The step maps of every level in the eigenvector basis of the finest one: (V, W = V^-1, eigenvalues of each
     level, its input columns, the rate row), or None where the basis is ill-conditioned or does not diagonalize a
-    coarser level to round-off (then the dense form is used).
+    coarser level to round-off (then the Python stepper is used).
 
     A level's transition is the finest one's power (two steps composed per level), so one eigen-decomposition
     serves all; each level is transformed as built (W P_d V), not recomputed from powers, and its off-diagonal

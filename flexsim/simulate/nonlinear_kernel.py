@@ -5,9 +5,9 @@ The same steps, the same step-doubling decisions and the same scalar solve as
 (one force reading one rate, ``f(v) = −T tanh(v/v_s)``: the hub's regularized
 Coulomb friction), written as loops so that a 6000-sample replay with tens of
 thousands of sub-steps costs milliseconds instead of about a second of Python
-(``tests/test_replay.py`` checks it against the Python stepper to round-off). :func:`replay_modal` takes
-the same steps in the eigenvector basis of the step map, where each sub-step costs O(n) instead of the dense
-map's O(n²) (``flexsim.simulate.nonlinear._modal_levels``).
+(``tests/test_replay.py`` checks it against the Python stepper to round-off), in the eigenvector basis of
+the step map, where each sub-step costs O(n) instead of the dense map's O(n²)
+(``flexsim.simulate.nonlinear._modal_levels``; where that basis is ill-conditioned the Python stepper runs).
 The recursion of ``_advance`` becomes an explicit stack of pending
 half-intervals, visited in time order.
 """
@@ -53,31 +53,9 @@ def _solve_rate(torque, smoothing, scale, v_pred, p_v, tol):
 
 
 @njit(cache=True)
-def _step(Ms, GF1, EV, PV, d, x, f, ua, ub, torque, smoothing, scale, out):
-    """One step of level d from (x, f) with inputs ua -> ub: the end state in ``out``, the end force returned."""
-    nx = x.size
-    nu = ua.size
-    M = Ms[d]
-    for i in range(nx):
-        s = 0.0
-        for j in range(nx):
-            s += M[i, j] * x[j]
-        for j in range(nu):
-            s += M[i, nx + j] * ua[j] + M[i, nx + nu + j] * ub[j]
-        s += M[i, nx + 2 * nu] * f
-        out[i] = s
-    v_pred = 0.0
-    for i in range(nx):
-        v_pred += EV[d, i] * out[i]
-    fn = _solve_rate(torque, smoothing, scale, v_pred, PV[d], 1e-13)
-    for i in range(nx):
-        out[i] += GF1[d, i] * fn
-    return fn
-
-
-@njit(cache=True)
-def _step_modal(LAM, G0, G1, F0, GF1, ev, PV, d, z, f, ua, ub, torque, smoothing, scale, out):
-    """:func:`_step` in modal coordinates z = V^-1 x: the transition is diagonal (LAM[d]), O(nx nu) a step."""
+def _step(LAM, G0, G1, F0, GF1, ev, PV, d, z, f, ua, ub, torque, smoothing, scale, out):
+    """One step of level d from (z, f) with inputs ua -> ub, in modal coordinates z = V^-1 x (the transition is
+    diagonal, LAM[d]: O(nx nu) a step): the end state in ``out``, the end force returned."""
     nx = z.size
     nu = ua.size
     for i in range(nx):
@@ -95,11 +73,13 @@ def _step_modal(LAM, G0, G1, F0, GF1, ev, PV, d, z, f, ua, ub, torque, smoothing
 
 
 @njit(cache=True)
-def replay_modal(LAM, G0, G1, F0, GF1, ev, PV, C, D, D_f, U, z0, f0, depth, linear_hold, change, tol, rate_scale,
+def replay(LAM, G0, G1, F0, GF1, ev, PV, C, D, D_f, U, z0, f0, depth, linear_hold, change, tol, rate_scale,
                  torque, smoothing):
-    """:func:`replay` in modal coordinates (``flexsim.simulate.nonlinear._compiled_response``): LAM[d] the
-    eigenvalues of level d's transition, G0, G1, F0, GF1 its input columns, ev the rate row and C the outputs, all
-    in z = V^-1 x (complex: conjugate pairs); the outputs are the real part of C z."""
+    """Outputs (n, ny) and sub-steps taken of the sub-stepped replay (module docstring), in modal coordinates
+    (``flexsim.simulate.nonlinear._compiled_response``): LAM[d] the eigenvalues of level d's transition (2^d
+    sub-steps per sample), G0, G1, F0, GF1 its input and force columns, ev the row reading the rate, PV[d] its gain
+    on the end force, C the outputs, all in z = V^-1 x (complex: conjugate pairs); the outputs are the real part
+    of C z plus D u + D_f f."""
     n, nu = U.shape
     nx = z0.size
     ny = C.shape[0]
@@ -141,7 +121,7 @@ def replay_modal(LAM, G0, G1, F0, GF1, ev, PV, C, D, D_f, U, z0, f0, depth, line
                 one[:] = st_x[top]
                 f1 = st_f[top]
             else:
-                f1 = _step_modal(LAM, G0, G1, F0, GF1, ev, PV, d, x, f, ua, ub, torque, smoothing, scale, one)
+                f1 = _step(LAM, G0, G1, F0, GF1, ev, PV, d, x, f, ua, ub, torque, smoothing, scale, one)
                 count += 1
             big = max(scale, abs(f), abs(f1), 1e-300)
             if d == depth or abs(f1 - f) <= change * big:
@@ -153,8 +133,8 @@ def replay_modal(LAM, G0, G1, F0, GF1, ev, PV, C, D, D_f, U, z0, f0, depth, line
                     um[j] = 0.5 * (ua[j] + ub[j])
             else:
                 um[:] = ua
-            fa = _step_modal(LAM, G0, G1, F0, GF1, ev, PV, d + 1, x, f, ua, um, torque, smoothing, scale, first)
-            fb = _step_modal(LAM, G0, G1, F0, GF1, ev, PV, d + 1, first, fa, um, ub, torque, smoothing, scale, second)
+            fa = _step(LAM, G0, G1, F0, GF1, ev, PV, d + 1, x, f, ua, um, torque, smoothing, scale, first)
+            fb = _step(LAM, G0, G1, F0, GF1, ev, PV, d + 1, first, fa, um, ub, torque, smoothing, scale, second)
             count += 2
             big = max(scale, abs(f), abs(f1), abs(fb), 1e-300)
             agree = abs(fb - f1) <= tol * big
@@ -189,120 +169,15 @@ def replay_modal(LAM, G0, G1, F0, GF1, ev, PV, C, D, D_f, U, z0, f0, depth, line
     return Y, count
 
 
-@njit(cache=True)
-def replay(Ms, GF1, EV, PV, C, D, D_f, U, x0, f0, depth, linear_hold, change, tol, rate_scale, torque,
-           smoothing):
-    """Outputs (n, ny) and sub-steps taken of the sub-stepped replay (module docstring).
-
-    ``Ms[d]`` = [Phi | G0 | G1 | Gf0] of level d (2^d sub-steps per sample), ``GF1[d]`` the end-force column,
-    ``EV[d]`` the row reading the rate, ``PV[d]`` its gain on the end force; C, D, D_f the output map.
-    """
-    n, nu = U.shape
-    nx = x0.size
-    ny = C.shape[0]
-    Y = np.empty((n, ny))
-    x = x0.copy()
-    f = f0
-    scale = abs(torque)
-    count = 0
-    for i in range(ny):
-        s = D_f[i] * f
-        for j in range(nx):
-            s += C[i, j] * x[j]
-        for j in range(nu):
-            s += D[i, j] * U[0, j]
-        Y[0, i] = s
-    # a stack of pending intervals: level, inputs at both ends; whether its one step is known (and its result)
-    cap = 2 * depth + 4
-    st_d = np.empty(cap, np.int64)
-    st_ua = np.empty((cap, nu))
-    st_ub = np.empty((cap, nu))
-    st_has = np.zeros(cap, np.bool_)
-    st_x = np.empty((cap, nx))
-    st_f = np.empty(cap)
-    one = np.empty(nx)
-    first = np.empty(nx)
-    second = np.empty(nx)
-    um = np.empty(nu)
-    for k in range(n - 1):
-        top = 0
-        st_d[0] = 0
-        st_ua[0] = U[k]
-        st_ub[0] = U[k + 1]
-        st_has[0] = False
-        top = 1
-        while top > 0:
-            top -= 1
-            d = st_d[top]
-            ua = st_ua[top].copy()
-            ub = st_ub[top].copy()
-            if st_has[top]:
-                one[:] = st_x[top]
-                f1 = st_f[top]
-            else:
-                f1 = _step(Ms, GF1, EV, PV, d, x, f, ua, ub, torque, smoothing, scale, one)
-                count += 1
-            big = max(scale, abs(f), abs(f1), 1e-300)
-            if d == depth or abs(f1 - f) <= change * big:
-                x[:] = one
-                f = f1
-                continue
-            if linear_hold:
-                for j in range(nu):
-                    um[j] = 0.5 * (ua[j] + ub[j])
-            else:
-                um[:] = ua
-            fa = _step(Ms, GF1, EV, PV, d + 1, x, f, ua, um, torque, smoothing, scale, first)
-            fb = _step(Ms, GF1, EV, PV, d + 1, first, fa, um, ub, torque, smoothing, scale, second)
-            count += 2
-            big = max(scale, abs(f), abs(f1), abs(fb), 1e-300)
-            agree = abs(fb - f1) <= tol * big
-            if agree and rate_scale > 0:
-                dv = 0.0
-                for i in range(nx):
-                    dv += EV[0, i] * (one[i] - second[i])
-                agree = abs(dv) <= tol * rate_scale
-            if agree:
-                x[:] = second
-                f = fb
-                continue
-            # both halves on their own (the second half pushed first: the stack is visited last-in first-out)
-            st_d[top] = d + 1
-            st_ua[top] = um
-            st_ub[top] = ub
-            st_has[top] = False
-            top += 1
-            st_d[top] = d + 1
-            st_ua[top] = ua
-            st_ub[top] = um
-            st_has[top] = True
-            st_x[top] = first
-            st_f[top] = fa
-            top += 1
-        for i in range(ny):
-            s = D_f[i] * f
-            for j in range(nx):
-                s += C[i, j] * x[j]
-            for j in range(nu):
-                s += D[i, j] * U[k + 1, j]
-            Y[k + 1, i] = s
-    return Y, count
-
-
 def compile_kernel() -> None:
     """Compile (and cache on disk) :func:`replay` on a tiny problem of the argument types the replay passes;
     ``make venv`` runs it once (``python -m flexsim.simulate.nonlinear_kernel``), as for the two-link kernels."""
     nx, nu, ny, depth = 2, 1, 1, 1
-    Ms = np.zeros((depth + 1, nx, nx + 2 * nu + 1))
-    Ms[:, 0, 0] = Ms[:, 1, 1] = 1.0
-    vectors = np.zeros((depth + 1, nx))
-    replay(Ms, vectors, vectors.copy(), np.zeros(depth + 1), np.zeros((ny, nx)), np.zeros((ny, nu)), np.zeros(ny),
-           np.zeros((3, nu)), np.zeros(nx), 0.0, depth, True, 1e-3, 1e-2, 1e-4, 1e-2, 1e-4)
     c = np.complex128
-    replay_modal(np.ones((depth + 1, nx), c), np.zeros((depth + 1, nx, nu), c), np.zeros((depth + 1, nx, nu), c),
-                 np.zeros((depth + 1, nx), c), np.zeros((depth + 1, nx), c), np.zeros(nx, c), np.zeros(depth + 1),
-                 np.zeros((ny, nx), c), np.zeros((ny, nu)), np.zeros(ny), np.zeros((3, nu)), np.zeros(nx, c), 0.0,
-                 depth, True, 1e-3, 1e-2, 1e-4, 1e-2, 1e-4)
+    replay(np.ones((depth + 1, nx), c), np.zeros((depth + 1, nx, nu), c), np.zeros((depth + 1, nx, nu), c),
+           np.zeros((depth + 1, nx), c), np.zeros((depth + 1, nx), c), np.zeros(nx, c), np.zeros(depth + 1),
+           np.zeros((ny, nx), c), np.zeros((ny, nu)), np.zeros(ny), np.zeros((3, nu)), np.zeros(nx, c), 0.0,
+           depth, True, 1e-3, 1e-2, 1e-4, 1e-2, 1e-4)
 
 
 if __name__ == "__main__":
