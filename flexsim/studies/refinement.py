@@ -107,6 +107,11 @@ def _study(label: str, values: Sequence[float], h: Sequence[float], runs: list, 
             "wall_time": [float(r.metadata.get("wall_time", 0.0)) if r is not None else None for r in runs]}
 
 
+#: Newton tolerance of the runs of a refinement study [m, rad]: far below the discretization errors it measures
+#: (the replays' default, 1e-11, leaves ~4e-10 at the finest steps and would flatten the observed orders there)
+STUDY_TOL = 1e-13
+
+
 def nonlinear_self_study(run: NonlinearRun, dt: float, elements: Sequence[int] = NONLINEAR_ELEMENTS,
                          modes: Sequence[int] = NONLINEAR_MODES, step_divisors: Sequence[int] = NONLINEAR_STEP_DIVISORS,
                          mesh_modes: int | None = None, modes_elements: int = 16, step_elements: int | None = None,
@@ -179,7 +184,7 @@ def nonlinear_self_study(run: NonlinearRun, dt: float, elements: Sequence[int] =
 
 
 def free_arm_energy(params: dict, steps: Sequence[float] = (1e-3, 5e-4, 2.5e-4), elements: int = 4, modes: int = 6,
-                    tol: float = 1e-13) -> dict:
+                    tol: float = STUDY_TOL) -> dict:
     """Energy balance of the free undamped nonlinear arm: max |E(t)/E(t_0) − 1| after torque pulses, per step.
 
     Half-sine torque pulses of 0.75 and 0.4 N m for 0.1 s, starting from the L shape θ = (0, π/2), bend
@@ -222,11 +227,6 @@ def _every(sample: float, dt: float) -> int:
     if every < 1 or abs(every * dt - sample) > 1e-9 * sample:
         raise ValueError(f"the output interval {sample:g} s must be a multiple of every step; dt = {dt:g} s")
     return every
-
-
-#: Newton tolerance of the runs of a refinement study [m, rad]: far below the discretization errors it measures
-#: (the replays' default, 1e-11, leaves ~4e-10 at the finest steps and would flatten the observed orders there)
-STUDY_TOL = 1e-13
 
 
 def slew_run(params: dict, t_end: float = 1.0, sample: float = 1e-2, tol: float = STUDY_TOL) -> NonlinearRun:
