@@ -56,7 +56,11 @@ def _hidden(count: int) -> list[dict]:
     return [{"name": str(k), **DRAWS[str(k)][0]()} for k in kinds]
 
 
-SETS = {"two": _hidden(2), "three": _hidden(3)}
+SETS = {"two": _hidden(2), "three": _hidden(3),
+        # a hub inertia 15 % high that a tip rotary inertia mimics alone: the greedy path takes the tip inertia
+        # first and then refuses the hub inertia as correlated with it; the swap step replaces it
+        "mimicked": [{"name": "kelvin_voigt_damping", "c": 1e-3}, {"name": "actuator_lag", "time_constant": 1.5e-3},
+                     {"name": "parameter:hub.inertia", "value": 0.0115}]}
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +73,7 @@ def _declared(fit) -> dict:
 
 
 @pytest.mark.parametrize("case", [pytest.param(c, id=c, marks=pytest.mark.slow if c == "three" else ())
-                                  for c in SETS])  # the three-effect search: ~10 s, with -m slow
+                                  for c in SETS])  # the random three-effect search: ~10 s, with -m slow
 def test_hidden_set_found(spec, case):
     hidden = SETS[case]
     m = measured_run(hidden)
@@ -78,7 +82,7 @@ def test_hidden_set_found(spec, case):
     assert set(found) == {h["name"] for h in hidden}, f"hidden {hidden}: found {list(found)}; {d.description}"
     assert d.verdict == d.effects[0].candidate.name
     for h in hidden:
-        key = DRAWS[h["name"]][1]
+        key = DRAWS[h["name"]][1] if h["name"] in DRAWS else "value"  # parameter:<name> effects
         fit = found[h["name"]]
         if h["name"] == "sensor_gain":
             assert fit.candidate.options["channel"] == h["channel"]
@@ -88,6 +92,8 @@ def test_hidden_set_found(spec, case):
     # the error falls step by step and the JSON lists the set in the order chosen
     scores = [st.score for st in d.selection.steps]
     assert all(b < a for a, b in zip(scores, scores[1:]))
+    if case == "mimicked":
+        assert "swap tip_rotary_inertia for parameter:hub.inertia" in [st.action for st in d.selection.steps]
     data = d.to_json()
     assert [e["effect"] for e in data["effects"]] == [f.candidate.name for f in d.effects]
     # diagnosing the applied model: nothing is missing

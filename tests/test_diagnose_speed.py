@@ -22,7 +22,7 @@ import pytest
 from flexsim.files import modelfile
 from flexsim.judge.candidates import candidates
 from flexsim.judge.diagnose import diagnose
-from flexsim.judge.fit import Problem, _Objective, log_grid
+from flexsim.judge.fit import Problem, Objective, log_grid
 from flexsim.model.arms import ARMS
 from flexsim.model.effects import apply_effects
 from test_diagnose import ELEMENTS, MODEL, NOISE, PARAMS, measured_run
@@ -37,7 +37,7 @@ def run():
     return measured_run(HIDDEN)
 
 
-def _whole_grid_starts(obj: _Objective, stop: int) -> list[np.ndarray]:
+def _whole_grid_starts(obj: Objective, stop: int) -> list[np.ndarray]:
     """The scan over every grid point (the reference): the best point and the best one not next to it."""
     theta = obj.theta0.copy()
     starts = [theta]
@@ -74,11 +74,11 @@ def test_halved_scan_gives_the_whole_grid_starts(run):
     cands, _ = candidates(model0, outputs, NAMES)
     checked = 0
     for cand in cands:
-        reference = _Objective(problem, cand, model0)
+        reference = Objective(problem, cand, model0)
         whole = _whole_grid_starts(reference, stop)
         if not _one_minimum(reference.last_costs):
             continue  # the halved scan promises the same starts only along a cost with one minimum
-        halved = _Objective(problem, cand, model0)
+        halved = Objective(problem, cand, model0)
         n0 = problem.evaluations
         starts = halved.scan(stop)
         used = problem.evaluations - n0

@@ -6,7 +6,9 @@ search adds effects one at a time (``flexsim.judge.diagnose``, step 7):
 1. **Forward step.** Each candidate not yet in the set (a different effect
    kind from every member) is added, and all parameters of the set are
    fitted jointly on the fit segment (least squares from the members' fitted
-   values and the candidate's single fit: a warm start, no scan). A
+   values and the candidate's single fit, or from a scan of the candidate's
+   parameters with the members refitted along it by a linearized step, when
+   that is better: :func:`screen_set`). A
    screening fit of :data:`SCREEN_NFEV` evaluations ranks the trials by their
    cost on the fit segment; the :data:`TRY` best are fitted on (up to
    :data:`JOINT_NFEV` evaluations, the others are stopped there) and judged on
@@ -24,13 +26,28 @@ search adds effects one at a time (``flexsim.judge.diagnose``, step 7):
 3. **Backward check.** After a step, each earlier member is dropped in turn
    and the rest refitted; a member whose removal gives a score no worse is
    dropped (it no longer earns its parameters' penalty).
+4. **Swap step** (sequential replacement; Miller, *Subset Selection in
+   Regression*, 2nd ed., 2002, sec. 3.3). A greedy path can take a wrong
+   first member that mimics a true one (a tip inertia for a hub inertia error)
+   and then refuse the true one as correlated with it. So after the backward
+   check, while the set leaves held-out excess error, every member is
+   replaced in turn by every candidate not in the set (of a kind distinct
+   from the other members; a candidate refused as correlated with a member
+   may replace that member), each such set is screened like the forward
+   trials, the :data:`TRY` best that screen below the set itself on the fit
+   segment are fitted jointly, and the best one replaces the set when its
+   held-out score is lower and it passes the identifiability rule of step 2
+   (the new member joins the end of the set; the backward check follows).
+   Repeated while a swap is taken (at most :data:`MAX_SWAPS` swaps per step).
+   Swaps are also tried when no forward trial lowers the score; a swap taken
+   then opens another forward step.
+5. **Stop** when the held-out excess error Σ_c sqrt((r_c² − 1 − δ)+) of the
+   set is zero (the noise explains what is left), when neither a forward trial
+   nor a swap lowers the score, or at :data:`MAX_EFFECTS` effects.
 
-The screening fits, the trials and the backward fits of a step are
+The screening fits, the trials and the backward and swap fits of a step are
 independent: ``select`` hands them to a :data:`Mapper` (diagnose's worker
 pool), which runs them side by side.
-4. **Stop** when the held-out excess error Σ_c sqrt((r_c² − 1 − δ)+) of the
-   set is zero (the noise explains what is left), when no trial lowers the
-   score, or at :data:`MAX_EFFECTS` effects.
 
 The set is then fitted again on the whole record (parameters, standard
 uncertainties, their correlation matrix).
@@ -46,7 +63,7 @@ import numpy as np
 
 from flexsim.errors import FlexsimError, PluginError
 from flexsim.judge.candidates import Candidate, CandidateFit
-from flexsim.judge.fit import FitFailure, Job, Problem, excess, fit_parameters, judge
+from flexsim.judge.fit import FitFailure, Job, Problem, Objective, excess, fit_parameters, judge
 
 #: most effects in a set
 MAX_EFFECTS = 3
@@ -60,6 +77,8 @@ CORRELATED = 0.99
 SEPARATED = 0.5
 #: least-squares evaluations of a joint fit (warm-started)
 JOINT_NFEV = 10
+#: swaps taken after one forward step at most
+MAX_SWAPS = 2
 
 Progress = Callable[[str], None]
 
@@ -176,10 +195,25 @@ def _fit_set(job: Job, problem: Problem, model0, members: Sequence[Candidate], t
 
 
 def screen_set(job, problem, model0, members, tables) -> tuple[float, list[dict]]:
-    """A short joint fit on the fit segment: its cost sum(r²)/2 and the values reached (inf when it fails)."""
+    """A short joint fit on the fit segment: its cost sum(r²)/2 and the values reached (inf when it fails).
+
+    The last member (the one being added) is first scanned on the first window, the others refitted at
+    each scan point by a linearized step (:meth:`flexsim.judge.fit.Objective.scan`, ``profiled``): its
+    single fit, made while the other effects were missing, can sit far from its value in the set (a
+    contact stiffness fitted at 7 times its value alone, or at its bound), and along a valley with a
+    member that shifts the same frequencies (a link stiffness). The short fit starts from the scan's
+    best point, or from the warm start when that is better.
+    """
+    comb = Combination(tuple(members))
+    stops = job.stops[:2]
     try:
-        comb, values, _, _ = _fit_set(job, problem, model0, members, tables, job.stops[:2], nfev=SCREEN_NFEV)
-        r = problem.residual(comb, values, job.stops[:2][-1])
+        obj = Objective(problem, comb, model0, start=comb.join(tables))
+        new = range(len(obj.names) - len(members[-1].effect.parameters), len(obj.names))
+        start = obj.scan(stops[0], indices=new, profiled=range(new.start))[0]
+        if np.sum(obj.fun(obj.theta0, stops[0]) ** 2) <= np.sum(obj.fun(start, stops[0]) ** 2):
+            start = obj.theta0
+        values, _, _, _ = fit_parameters(problem, comb, model0, stops, starts=[start], max_nfev=SCREEN_NFEV)
+        r = problem.residual(comb, values, stops[-1])
     except (FitFailure, PluginError, FlexsimError, np.linalg.LinAlgError):
         return math.inf, list(tables)
     return 0.5 * float(np.sum(r**2)), comb.split(values)
@@ -273,6 +307,103 @@ def separating_band(info: dict, a: int, b: int, fs: float, n_outputs: int) -> tu
     return band
 
 
+def _backward(job: Job, run: Mapper, current: dict, say: Progress, steps: list) -> dict:
+    """The backward check (module docstring, step 3): drop an earlier member that no longer earns its parameters.
+
+    The trials without each earlier member (all but the last) are fitted side by side and taken in turn, last
+    member first; after a drop, the next ones are fitted again from the new set."""
+    def without(i: int) -> tuple[list, list]:
+        return ([m for k, m in enumerate(current["members"]) if k != i],
+                [x for k, x in enumerate(current["tables"]) if k != i])
+
+    order = list(range(len(current["members"]) - 2, -1, -1))
+    backs = dict(zip(order, _trials(run, [without(i) for i in order], say)))
+    changed = False
+    for i in order:
+        if len(current["members"]) < 2:
+            break
+        t = _trials(run, [without(i)], say)[0] if changed else backs[i]
+        if t is not None and t["score"] <= current["score"]:
+            changed = True
+            dropped = current["members"][i].label
+            say(f"  dropping {dropped}: held-out {t['score']:.3g} without it vs {current['score']:.3g}")
+            current = t
+            steps.append(Step(f"drop {dropped}", [m.label for m in current["members"]],
+                              [dict(x) for x in current["tables"]], current["score"], current["removed"],
+                              dict(current["heldout"]), dict(current["full"])))
+    return current
+
+
+def _swaps(job: Job, run: Mapper, current: dict, singles: Sequence[CandidateFit], fs: float, say: Progress,
+           steps: list, notes: list) -> dict:
+    """The swap step (module docstring, step 4): replace one member of ``current`` by an unchosen candidate
+    (it joins the end of the set), then the backward check."""
+    for _ in range(MAX_SWAPS):
+        if _excess_left(job, current["heldout"]) <= 0:
+            return current
+        members, tables = current["members"], current["tables"]
+        keys = {m.key for m in members}
+        items, swaps = [(members, tables)], [None]  # the set itself first: its cost after the same short fit
+        for i in range(len(members)):
+            kinds = {m.name for k, m in enumerate(members) if k != i}
+            for f in singles:
+                if f.candidate.name in kinds or f.candidate.key in keys:
+                    continue
+                items.append((members[:i] + members[i + 1:] + [f.candidate],
+                              tables[:i] + tables[i + 1:] + [dict(f.parameters)]))
+                swaps.append(i)
+        if len(items) == 1:
+            return current
+        say(f"  swaps: screening {len(items) - 1} sets with one member of "
+            f"{' + '.join(m.label for m in members)} replaced")
+        screened = run("screen", items)
+        own = screened[0][0]
+        ranked = sorted((cost, k) for k, (cost, _) in enumerate(screened) if k and math.isfinite(cost) and cost < own)
+        best = [k for _, k in ranked[:TRY]]
+        if not best:
+            return current
+        trials = _trials(run, [(items[k][0], screened[k][1]) for k in best], say)
+        taken = None
+        for k, t in sorted(((k, t) for k, t in zip(best, trials) if t is not None), key=lambda kt: kt[1]["score"]):
+            old, new = members[swaps[k]].label, t["members"][-1].label
+            say(f"  {old} -> {new}: held-out {t['score']:.3g} x noise")
+            if t["score"] >= current["score"]:
+                break
+            note = _not_separated(job, t, len(members) - 1, current, fs)
+            if note is not None:
+                notes.append(note)
+                say("  " + note)
+                continue
+            taken = (t, old, new)
+            break
+        if taken is None:
+            return current
+        current, old, new = taken
+        say(f"  swapped {old} for {new}: held-out {current['score']:.3g} x noise")
+        steps.append(Step(f"swap {old} for {new}", [m.label for m in current["members"]],
+                          [dict(x) for x in current["tables"]], current["score"], current["removed"],
+                          dict(current["heldout"]), dict(current["full"])))
+        current = _backward(job, run, current, say, steps)
+        if len(current["members"]) < 2:
+            return current
+    return current
+
+
+def _not_separated(job: Job, t: dict, new: int, current: dict, fs: float) -> str | None:
+    """The identifiability rule (module docstring, step 2) for member ``new`` of trial ``t`` against the set
+    ``current``: a note saying why it is not chosen, or None when it may be."""
+    rho, other = _max_correlation(t["info"], new)
+    if rho < CORRELATED or _excess_left(job, t["heldout"]) <= SEPARATED * _excess_left(job, current["heldout"]):
+        return None
+    a, b = t["members"][new].label, t["members"][other].label
+    note = (f"{a} and {b} are not separated by these data (correlation {rho:.3f} of their joint fit, "
+            f"held-out error {t['score']:.3g} with both vs {current['score']:.3g}); {a} is not chosen")
+    band = separating_band(t["info"], new, other, fs, len(job.outputs))
+    if band is not None:
+        note += f"; an input exciting {band[0]:.3g}-{band[1]:.3g} Hz would separate them"
+    return note
+
+
 def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say: Progress,
            run: Mapper | None = None) -> Selection:
     """Forward selection with backward checks (module docstring), starting from the best single fit ``fits[0]``.
@@ -316,52 +447,35 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
             if t["score"] >= current["score"]:
                 break
             new = len(t["members"]) - 1
-            rho, other = _max_correlation(t["info"], new)
-            a, b = t["members"][new].label, t["members"][other].label if other >= 0 else ""
-            separated = _excess_left(job, t["heldout"]) <= SEPARATED * _excess_left(job, current["heldout"])
-            if rho >= CORRELATED and not separated:
-                band = separating_band(t["info"], new, other, fs, len(job.outputs))
-                note = (f"{a} and {b} are not separated by these data (correlation {rho:.3f} of their joint fit, "
-                        f"held-out error {t['score']:.3g} with both vs {current['score']:.3g}); {a} is not chosen")
-                if band is not None:
-                    note += f"; an input exciting {band[0]:.3g}-{band[1]:.3g} Hz would separate them"
+            note = _not_separated(job, t, new, current, fs)
+            if note is not None:
                 notes.append(note)
                 say("  " + note)
                 refused.add(t["members"][new].key)
                 continue
+            rho, other = _max_correlation(t["info"], new)
+            a, b = t["members"][new].label, t["members"][other].label if other >= 0 else ""
             if rho >= CORRELATED:
                 notes.append(f"{a} and {b} are correlated in the joint fit ({rho:.3f}), but the held-out error "
                              f"separates them ({current['score']:.3g} -> {t['score']:.3g} x noise with both)")
             chosen = t
             break
         if chosen is None:
-            break
+            # no effect to add: a swap may still lower the score and open a forward step again
+            swapped = (_swaps(job, run, current, singles, fs, say, steps, notes) if len(current["members"]) >= 2
+                       else current)
+            if swapped is current:
+                break
+            current = swapped
+            continue
         current = chosen
         steps.append(Step(f"add {current['members'][-1].label}", [m.label for m in current["members"]],
                           [dict(x) for x in current["tables"]], current["score"], current["removed"],
                           dict(current["heldout"]), dict(current["full"])))
-        # backward check: drop an earlier member that no longer earns its parameters (the trials without each
-        # earlier member are fitted side by side; taken in turn, last member first, as before)
-        def without(i: int) -> tuple[list, list]:
-            return ([m for k, m in enumerate(current["members"]) if k != i],
-                    [x for k, x in enumerate(current["tables"]) if k != i])
-
-        order = list(range(len(current["members"]) - 2, -1, -1))
-        backs = dict(zip(order, _trials(run, [without(i) for i in order], say)))
-        changed = False
-        for i in order:
-            if len(current["members"]) < 2:
-                break
-            t = _trials(run, [without(i)], say)[0] if changed else backs[i]  # after a drop, from the new set
-            if t is not None and t["score"] <= current["score"]:
-                changed = True
-                dropped = current["members"][i].label
-                say(f"  dropping {dropped}: held-out {t['score']:.3g} without it vs {current['score']:.3g}")
-                current = t
-                steps.append(Step(f"drop {dropped}", [m.label for m in current["members"]],
-                                  [dict(x) for x in current["tables"]], current["score"], current["removed"],
-                                  dict(current["heldout"]), dict(current["full"])))
-    if len(current["members"]) == 1:
+        current = _backward(job, run, current, say, steps)
+        if len(current["members"]) >= 2 and _excess_left(job, current["heldout"]) > 0:
+            current = _swaps(job, run, current, singles, fs, say, steps, notes)
+    if len(current["members"]) == 1 and current["members"][0].key == first.candidate.key:
         return Selection([first], steps, notes, {}, first.score, first.removed, dict(first.heldout), dict(first.full))
     # the set on the whole record: parameters, uncertainties, correlations
     say(f"refitting {' + '.join(m.label for m in current['members'])} jointly on the whole record")

@@ -5,7 +5,7 @@ each ŷ a replay (``flexsim.simulate.replay.simulate_outputs``) of the model
 with the candidate applied, over log-parameters within the effect's bounds:
 a log-spaced scan of each parameter on a short initial window
 (:func:`fit_stops`; every other grid point, then around the best, see
-:meth:`_Objective.scan`), then ``scipy.optimize.least_squares`` (trust-region
+:meth:`Objective.scan`), then ``scipy.optimize.least_squares`` (trust-region
 reflective) from the two best scan points, on windows twice as long each
 time up to the split (the basin of a parameter that shifts frequencies
 narrows as the record grows, so each window starts inside the next one's).
@@ -123,7 +123,7 @@ def correlation_time(residual: np.ndarray, max_lag: int = 200) -> float:
     return max(1.0, float(np.mean(taus)))
 
 
-class _Objective:
+class Objective:
     """The weighted residual of a candidate over its log-parameters, with bounds and a cache of replays."""
 
     def __init__(self, problem: Problem, candidate: Candidate, model0: Model, nuisance: Sequence = (),
@@ -156,24 +156,39 @@ class _Objective:
         return self.cache[key]
 
     def jac(self, theta: np.ndarray, stop) -> np.ndarray:
-        f0 = self.fun(theta, stop)
-        J = np.empty((f0.size, theta.size))
-        for i in range(theta.size):
-            step = 1e-3 if theta[i] + 1e-3 <= self.hi[i] else -1e-3
-            t = theta.copy()
-            t[i] += step
-            J[:, i] = (self.fun(t, stop) - f0) / step
-        return J
+        return self.jac_columns(theta, stop, range(theta.size))
 
-    def scan(self, stop) -> list[np.ndarray]:
+    def scan(self, stop, indices: Sequence[int] | None = None, profiled: Sequence[int] = ()) -> list[np.ndarray]:
         """Coordinate scans on a log grid (:func:`log_grid`) on the window ``stop``: the start points of the fit.
 
         They find each parameter's global basin; the best point of the last scan and the best one not next
-        to it start the local fits.
+        to it start the local fits. ``indices`` limits the scans to those parameters (the others stay at
+        their start values). The parameters ``profiled`` are refitted at each scan point by one
+        Gauss-Newton step on their Jacobian at the start (a linearized profile: the cost is that of the
+        residual with its projection on those columns removed), and the start points carry that step:
+        two effects that shift the same frequencies lie along a valley that a scan with the other held
+        fixed does not follow.
         """
         theta = self.theta0.copy()
         starts = [theta]
+        profiled = [i for i in profiled if indices is None or i not in indices]
+        basis = step = None
+        if profiled:
+            J = self.jac_columns(theta, stop, profiled)
+            basis = np.linalg.qr(J)[0]
+            pinv = np.linalg.pinv(J)
+
+            def step(r: np.ndarray) -> np.ndarray:
+                return -(pinv @ r)
+
+        def objective(r: np.ndarray) -> float:
+            if basis is not None:
+                r = r - basis @ (basis.T @ r)
+            return float(np.sum(r**2))
+
         for i, name in enumerate(self.names):
+            if indices is not None and i not in indices:
+                continue
             grid = np.log(log_grid(*self.bounds[name]))
             costs = np.full(grid.size, np.inf)
 
@@ -181,7 +196,7 @@ class _Objective:
                 if 0 <= j < grid.size and not np.isfinite(costs[j]):
                     trial = theta.copy()
                     trial[i] = grid[j]
-                    costs[j] = float(np.sum(self.fun(trial, stop) ** 2))
+                    costs[j] = objective(self.fun(trial, stop))
                 return costs[j] if 0 <= j < grid.size else np.inf
 
             # every other grid point, then the neighbours of the best one and the points two away from the
@@ -208,7 +223,21 @@ class _Objective:
                     second[i] = grid[j]
                     starts.append(second)
                     break
+        if step is not None:
+            for t in starts:
+                t[profiled] = np.clip(t[profiled] + step(self.fun(t, stop)), self.lo[profiled], self.hi[profiled])
         return starts
+
+    def jac_columns(self, theta: np.ndarray, stop, columns: Sequence[int]) -> np.ndarray:
+        """Finite-difference columns of the Jacobian for the parameters ``columns`` (as :meth:`jac`)."""
+        f0 = self.fun(theta, stop)
+        J = np.empty((f0.size, len(columns)))
+        for k, i in enumerate(columns):
+            step = 1e-3 if theta[i] + 1e-3 <= self.hi[i] else -1e-3
+            t = theta.copy()
+            t[i] += step
+            J[:, k] = (self.fun(t, stop) - f0) / step
+        return J
 
 
 def screen_parameters(problem: Problem, candidate: Candidate, model0: Model, stops: Sequence[int | None]) -> dict:
@@ -221,7 +250,7 @@ def screen_parameters(problem: Problem, candidate: Candidate, model0: Model, sto
     cost the fit can reach there. The scan has already placed the point in the global basin (8 points
     per decade), so a fit starting from it gains about that much and no more.
     """
-    obj = _Objective(problem, candidate, model0)
+    obj = Objective(problem, candidate, model0)
     starts = obj.scan(stops[0])
     r = obj.fun(starts[0], stops[0])
     cost = float(np.sum(r**2))
@@ -247,7 +276,7 @@ def fit_parameters(problem: Problem, candidate: Candidate, model0: Model, stops:
     log-parameters, shape (n, n)) and ``jacobian`` (of the last window,
     columns d(residual)/d log(parameter)).
     """
-    obj = _Objective(problem, candidate, model0, nuisance, start)
+    obj = Objective(problem, candidate, model0, nuisance, start)
     names, lo, hi, fun, jac, values_of = obj.names, obj.lo, obj.hi, obj.fun, obj.jac, obj.values_of
     if starts is not None:
         starts = [np.asarray(t, dtype=float) for t in starts]
