@@ -26,6 +26,13 @@ Part 2 is the study the tests make at small size, at full size: the example's co
 the range where it is visible, the data synthesized on 64 elements and diagnosed from models/liu2016.toml
 (32 elements, refined by diagnose until the replay is converged): verdict, recovered parameter, error of
 the model with the effect applied (x noise) and wall time.
+
+Part 3 (``--sets N``, alone) draws N random sets of two and of three hidden effects of distinct kinds from
+part 2's catalog, at full size as part 2: the chosen set, each value's error, the worst channel of the applied
+model and the wall time, and how many sets were found exactly::
+
+    .venv/bin/python benchmarks/bench_diagnose.py --sets 4
+    .venv/bin/python benchmarks/bench_diagnose.py --sets 10 --small   # the records of the tests, ~10 s a set
 """
 
 from __future__ import annotations
@@ -198,6 +205,83 @@ def part2(seeds: int, only: list[str] | None) -> None:
     print(f"  {failures} failure(s)")
 
 
+def small_cases(rng):
+    """The catalog of the small-size study (the ranges of ``tests/test_diagnose_sets.py``, where each effect is
+    visible on its 1 s record), as :func:`hidden_cases`."""
+    def lu(lo, hi):
+        return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+    def factor():
+        return float(1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(0.08, 0.2))
+
+    return [
+        ("kelvin_voigt_damping", {"c": lu(5e-4, 3e-3)}, "c"),
+        ("hub_viscous_friction", {"b": lu(5e-3, 3e-2)}, "b"),
+        ("contact_compliance", {"stiffness": lu(300.0, 3e3)}, "stiffness"),
+        ("tip_rotary_inertia", {"inertia": lu(1e-3, 1e-2)}, "inertia"),
+        ("actuator_lag", {"time_constant": lu(5e-4, 3e-3)}, "time_constant"),
+        ("sensor_gain", {"gain": factor(), "channel": str(rng.choice(["hub_angle", "contact_force", "root_moment"]))},
+         "gain"),
+        ("parameter:hub.inertia", {"value": 0.01 * factor()}, "value"),
+        ("parameter:link.EI", {"value": 2.9046 * factor()}, "value"),
+        ("parameter:link.mass_per_length", {"value": 0.405 * factor()}, "value"),
+    ]
+
+
+def part3(draws: int, sizes: list[int], small: bool = False) -> None:
+    """Several hidden effects at once: ``draws`` random sets of each size, distinct kinds from part 2's catalog
+    (``small``: the 1 s records, 6 elements and linear candidates of ``tests/test_diagnose_sets.py``)."""
+    if small:
+        sys.path.insert(0, str(REPO / "tests"))
+        from test_diagnose import ELEMENTS, MODEL as SMALL_MODEL, measured_run
+        from test_diagnose_sets import LINEAR
+        import tomllib
+
+        spec = modelfile.parse(tomllib.loads(SMALL_MODEL.format(elements=ELEMENTS)), None)
+        print(f"\nPart 3 (small): sets of hidden effects on the 1 s records of tests/test_diagnose_sets.py "
+              f"({ELEMENTS} elements, {len(LINEAR)} linear candidates); load average {_load()}")
+    else:
+        spec = modelfile.load(MODEL)
+        t, tau, noise = example_torque()
+        print(f"\nPart 3: sets of hidden effects, {t.size} samples ({t[-1]:.3g} s), data on 64 elements, model "
+              f"{spec.name} ({spec.elements} elements, refined by diagnose); load average {_load()}")
+    failures = total = 0
+    for size in sizes:
+        rng = np.random.default_rng(20261218 + size)
+        for draw in range(draws):
+            catalog = small_cases(rng) if small else [c for c in hidden_cases(rng) if c[0] != "none"]
+            picked = [catalog[i] for i in rng.choice(len(catalog), size=size, replace=False)]
+            hidden = [{"name": name, **values} for name, values, _ in picked]
+            t0 = time.perf_counter()
+            if small:
+                d = diagnose(spec, measured_run(hidden), names=LINEAR, refine=False, modes=False)
+            else:
+                true = apply_effects(ARMS[spec.arm].build(spec.params, 64), hidden)
+                with blas_threads(1):
+                    m = synthesize(true, t, {"hub_torque": tau}, noise, seed=draw)
+                d = diagnose(spec, m)
+            wall = time.perf_counter() - t0
+            found = {f.candidate.name: f for f in d.effects}
+            ok = set(found) == {h["name"] for h in hidden}
+            errors = []
+            for name, values, key in picked:
+                if name in found:
+                    err = found[name].parameters[key] / values[key] - 1.0
+                    errors.append(f"{name} {values[key]:.4g} ({100 * err:+.2f} %)")
+                    ok = ok and abs(err) <= 0.10
+                else:
+                    errors.append(f"{name} {values[key]:.4g} (missed)")
+            after = max((c.error_noise for c in d.final.channels.values()), default=np.inf) if d.final else np.inf
+            ok = ok and after <= 1.5
+            failures += not ok
+            total += 1
+            print(f"  {size} hidden: {'; '.join(errors)}\n     verdict {d.verdict}, chosen "
+                  f"{' + '.join(found) or '-'}, worst channel after {after:.2f} x noise, {wall:.1f} s"
+                  f"{'' if ok else '  <-- FAIL'}", flush=True)
+    print(f"  {total - failures} of {total} sets found exactly (each value within 10 %, every channel within 1.5 x "
+          f"noise); load average {_load()}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=1, help="random values per effect (default 1)")
@@ -207,7 +291,14 @@ def main() -> None:
     parser.add_argument("--before", type=Path, help="a checkout of an earlier commit: part 0 times it against this one")
     parser.add_argument("--repeat", type=int, default=1, help="runs of each command in part 0 (default 1)")
     parser.add_argument("--speed-only", action="store_true", help="part 0 only")
+    parser.add_argument("--sets", type=int, metavar="N",
+                        help="part 3 only: N random sets of each size (--set-sizes) of hidden effects")
+    parser.add_argument("--set-sizes", default="2,3", help="sizes of the sets of part 3 (default 2,3)")
+    parser.add_argument("--small", action="store_true", help="part 3 at the tests' small size (1 s, 6 elements)")
     args = parser.parse_args()
+    if args.sets:
+        part3(args.sets, [int(x) for x in args.set_sizes.split(",")], args.small)
+        return
     if args.before is not None:
         part0(args.before.resolve(), args.repeat, args.example_only)
         if args.speed_only:

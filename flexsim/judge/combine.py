@@ -467,6 +467,7 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
             if swapped is current:
                 break
             current = swapped
+            refused.clear()  # a refusal was against a member that may be gone
             continue
         current = chosen
         steps.append(Step(f"add {current['members'][-1].label}", [m.label for m in current["members"]],
@@ -474,7 +475,10 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
                           dict(current["heldout"]), dict(current["full"])))
         current = _backward(job, run, current, say, steps)
         if len(current["members"]) >= 2 and _excess_left(job, current["heldout"]) > 0:
-            current = _swaps(job, run, current, singles, fs, say, steps, notes)
+            swapped = _swaps(job, run, current, singles, fs, say, steps, notes)
+            if swapped is not current:
+                refused.clear()
+            current = swapped
     if len(current["members"]) == 1 and current["members"][0].key == first.candidate.key:
         return Selection([first], steps, notes, {}, first.score, first.removed, dict(first.heldout), dict(first.full))
     # the set on the whole record: parameters, uncertainties, correlations
