@@ -61,6 +61,7 @@ the fit of one candidate (``flexsim.judge.fit``), the verdict's words
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time as _time
@@ -81,6 +82,7 @@ from flexsim.judge.compare import (NONLINEAR_MAX_ELEMENTS, Comparison, check_com
                                    finite_json)
 from flexsim.judge.fit import (FitFailure, Job, Problem, can_win, channel_ratio, fit_one, fit_parameters, fit_stops,
                                screen_one, stop_one)
+from flexsim.judge.fit import excess as excess_of
 from flexsim.judge.refine import converged_replay
 from flexsim.judge.residuals import NOISE_MATCH, channel_scales, rms
 from flexsim.judge.verdict import EXPLAINED, LEFT, criteria_text, describe, evidence, leftover
@@ -362,7 +364,8 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         fit_settings = None
         if large is not None:
             say(f"fit replays on {large_motion.FIT_ELEMENTS} elements with the correction to {elements}")
-            fit_settings = large_motion.fit_settings(large, measurement, outputs, rep0.channels)
+            fit_settings = large_motion.fit_settings(large, measurement, outputs, rep0.channels,
+                                                     fine_elements=elements)
         say(f"fit on {measurement.time[0]:.3g}-{t_split:.3g} s, judge on {t_split:.3g}-{measurement.time[-1]:.3g} s; "
             f"{len(cands)} candidates, {elements} elements")
 
@@ -371,6 +374,7 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         problem = job.problem()
         token = uuid.uuid4().hex
         runner = _Runner(job, problem, model0, pool, token, say)
+        every = list(cands)
         if large is not None:
             cands, screened = large_motion.screen(problem, cands, problem.base_build([]), split + 1, progress=say)
             skipped += screened
@@ -411,7 +415,15 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         # several effects at once: forward selection with backward checks (flexsim.judge.combine)
         selection = None
         if not matched and best is not None:
-            selection = select(job, problem, model0, fits, say, run=runner)
+            search = fits
+            if large is not None and float(np.sum(excess_of(np.array([best.heldout[c] for c in outputs]),
+                                                         len(measurement.time) - split))) > 0:
+                # the set's next effects are screened again with the winner (large_motion.additions)
+                say(f"screening the candidates for a second effect with {best.candidate.label}")
+                search = [best] + large_motion.additions(problem, [best], every, model0, split + 1, progress=say)
+            selection = select(job, problem, model0, search, say, run=runner)
+            if large is not None and len(selection.fits) > 1:  # the fit mesh's bias (large_motion.polish_set)
+                large_motion.polish_set(job, problem, model0, selection, progress=say)
             verdict = selection.fits[0].candidate.name if selection.removed >= EXPLAINED else "unexplained"
         final = None
         if selection is not None:
@@ -479,11 +491,23 @@ def _worker_init(user_files: list[str]) -> None:
         load_user_effects(path)
 
 
-def _worker_fit(token: str, job: Job, name: str, options: dict, stage: str = "fit", screened: dict | None = None
-                ) -> dict:
+def _worker_problem(token: str, job: Job) -> None:
+    """The worker's problem of the run ``token`` (built at its first task), with the task's fit correction.
+
+    The correction of a two-link record's fit replays (``flexsim.judge.large_motion.FitSettings``) changes in
+    the parent (the polished winner, the sets the search tries) after the worker built its problem: it comes
+    with every task's job and replaces the worker's (the replays cached there carry none).
+    """
     if _WORKER.get("token") != token:
         problem = job.problem()
         _WORKER.update(token=token, problem=problem, model0=problem.base_build([]))
+    elif job.large_motion is not None:
+        _WORKER["problem"].settings.correction = job.large_motion.correction
+
+
+def _worker_fit(token: str, job: Job, name: str, options: dict, stage: str = "fit", screened: dict | None = None
+                ) -> dict:
+    _worker_problem(token, job)
     cls = get_effect(name)
     effect = cls()
     cand = Candidate(effect, dict(options), effect.key(options), effect.label(options))
@@ -510,12 +534,19 @@ def _refit(job: Job, problem: Problem, model0: Model, members: list, start: dict
 
 def _worker_task(token: str, job: Job, kind: str, members: list[tuple[str, dict]], payload) -> object:
     """A task of the search (``flexsim.judge.combine.TASKS``) or a refit, in a worker process."""
-    if _WORKER.get("token") != token:
-        problem = job.problem()
-        _WORKER.update(token=token, problem=problem, model0=problem.base_build([]))
+    _worker_problem(token, job)
     cands = [_candidate(name, options) for name, options in members]
-    fn = _refit if kind == "refit" else TASKS[kind]
-    return fn(job, _WORKER["problem"], _WORKER["model0"], cands, payload)
+    return _task(kind, job)(job, _WORKER["problem"], _WORKER["model0"], cands, payload)
+
+
+def _task(kind: str, job: Job) -> Callable:
+    """The function of a task: a refit, or a task of the search; a two-link record's trials are polished at
+    their own values (``flexsim.judge.large_motion.polished_trial``)."""
+    if kind == "refit":
+        return _refit
+    if kind == "trial" and job.large_motion is not None:
+        return functools.partial(large_motion.polished_trial, TASKS[kind])
+    return TASKS[kind]
 
 
 class _Runner:
@@ -526,6 +557,8 @@ class _Runner:
 
     def __call__(self, kind: str, items: list) -> list:
         results: dict[int, object] = {}
+        if kind == "screen" and self.job.large_motion is not None:
+            self._correct_at_set(items)
         if self.pool is not None and len(items) > 1:
             try:
                 args = [(self.token, self.job, kind, [(m.name, dict(m.options)) for m in members], payload)
@@ -535,11 +568,24 @@ class _Runner:
             except Exception as exc:  # a worker died or the task could not be sent: the rest here
                 self.say(f"worker processes failed ({type(exc).__name__}: {exc}); continuing in this process")
                 self.pool = None
-        fn = _refit if kind == "refit" else TASKS[kind]
+        fn = _task(kind, self.job)
         for i, (members, payload) in enumerate(items):
             if i not in results:
                 results[i] = fn(self.job, self.problem, self.model0, list(members), payload)
         return [results[i] for i in range(len(items))]
+
+    def _correct_at_set(self, items: list) -> None:
+        """A two-link record's correction at the set a forward step grows (the members every item shares but
+        its last, at the same values): the step's screening fits then start from it, its trials polish it."""
+        prefix = list(items[0][0])[:-1], list(items[0][1])[:-1]
+        if not prefix[0] or any([m.key for m in members[:-1]] != [m.key for m in prefix[0]]
+                                or list(tables[:-1]) != prefix[1] for members, tables in items):
+            return
+        try:
+            self.problem.settings.correction = large_motion.correction_at(
+                self.problem, [d for m, t in zip(*prefix) for d in m.declarations(t)])
+        except FlexsimError as exc:
+            self.say(f"  the correction kept ({exc})")
 
 
 def _start_pool(workers: int) -> Pool | None:

@@ -431,6 +431,8 @@ def prepare(spec, measurement, kind: str = "auto", given_angles=None, extra: Seq
 FIT_ELEMENTS = 8
 #: candidates fitted in full after the linearized screening (:func:`screen`)
 SCREEN_KEEP = 3
+#: candidates the search for a set tries at each step after its linearized screening with the set (:func:`additions`)
+SEARCH_KEEP = 6
 #: replays kept in the cache of one fit problem
 CACHE = 256
 #: residual [noise_std] of a fit replay that failed (Newton did not converge at those parameters)
@@ -439,21 +441,38 @@ FAILED_RESIDUAL = 1e6
 
 @dataclass
 class FitSettings:
-    """What a worker needs to replay candidates of the nonlinear arm (sent once with the job, pickled)."""
+    """What a worker needs to replay candidates of the nonlinear arm (sent with every task, pickled).
+
+    ``correction`` is the additive correction of the fit replays, y_fine(p) − y_fit(p) at the parameters p it
+    was last evaluated at (:func:`correction_at`): the nominal ones first, then those of the polished winner
+    and of the sets the search tries. It travels with every task, so a worker's trials use the parent's
+    current one.
+    """
 
     spec: object
     angles: tuple[float, float] | None
     elements: int
     correction: np.ndarray = field(repr=False, default=None)
+    #: elements of the converged mesh (the fine replay of :func:`correction_at`); 0: ``spec.elements``
+    fine_elements: int = 0
+    #: integrator step of the converged replay [s] (None: the sample interval)
+    step: float | None = None
 
     def problem(self, job):
         return LargeMotionProblem(self, job)
 
+    def fine(self, extra: Sequence[dict] = ()) -> NonlinearTwoLink:
+        """The nonlinear model on the converged mesh with the effects ``extra``."""
+        return nonlinear_model(self.spec, self.fine_elements or self.spec.elements, self.angles, list(extra),
+                               step=self.step)
+
 
 def fit_settings(large: LargeMotion, measurement, outputs: Sequence[str], converged: dict[str, np.ndarray],
-                 elements: int = FIT_ELEMENTS) -> FitSettings:
-    """The fit discretization and its correction: the converged nominal replay minus the fit-mesh one."""
-    settings = FitSettings(large.spec, large.angles.values if large.angles else None, int(elements))
+                 elements: int = FIT_ELEMENTS, fine_elements: int = 0) -> FitSettings:
+    """The fit discretization and its correction: the converged nominal replay (on ``fine_elements``) minus the
+    fit-mesh one."""
+    settings = FitSettings(large.spec, large.angles.values if large.angles else None, int(elements),
+                           fine_elements=int(fine_elements), step=large.step)
     model = nonlinear_model(large.spec, settings.elements, settings.angles)
     U = input_matrix(model, measurement)
     Y, _ = simulate_outputs(model, measurement.time, U, list(outputs), measurement.input_hold)
@@ -500,6 +519,86 @@ class LargeMotionProblem(Problem):
         return self._cache[key] * gain[None, :] + self.settings.correction[:n]
 
 
+def _sensitivities(problem, declare: Callable[[dict], list], start: dict, bounds: dict, Y0: np.ndarray, stop: int):
+    """Linearized columns of an effect's parameters about ``start``, on samples [0, stop).
+
+    ``declare(values)`` gives the declarations of the whole model with the effect at ``values``; ``Y0`` is the
+    replay the columns are taken from. Each parameter is probed at ``start``: when that changes the replay
+    (the effect is not in ``Y0``), p = α p_probe with α >= 0 (absent at α = 0); else at 1.05 times it, and
+    p = p_0 (1 + 0.05 α). Returns the columns, the bounds of α and, per parameter, (a, b) of p = a α + b.
+    """
+    cols, lo, hi, maps = [], [], [], []
+    for name in start:
+        values = dict(start)
+        Yp = problem.simulate(problem.base_build(declare(values)), stop)
+        added = bool(np.any(Yp != Y0))
+        if not added:
+            values[name] = 1.05 * start[name]
+            Yp = problem.simulate(problem.base_build(declare(values)), stop)
+        cols.append(((Yp - Y0) / problem.sigma[None, :]).ravel())
+        if added:
+            lo.append(0.0)
+            hi.append(bounds[name][1] / values[name])
+            maps.append((values[name], 0.0))
+        else:
+            lo.append((bounds[name][0] / start[name] - 1.0) / 0.05)
+            hi.append((bounds[name][1] / start[name] - 1.0) / 0.05)
+            maps.append((0.05 * start[name], start[name]))
+    return cols, lo, hi, maps
+
+
+def _linearized(problem, cands, model0, stop: int, members: Sequence = (), progress=None, what: str = ""):
+    """The linearized step of each candidate added to ``members`` ((candidate, values) pairs, re-adjusted with it).
+
+    Returns ((cost, candidate, values) sorted by cost, the cost before): the residual energy on [0, stop) after
+    the bounded linear least squares min ||r_0 − S α|| over the members' and the candidate's columns
+    (:func:`_sensitivities`), and the candidate's parameter values at its α.
+    """
+    from scipy.optimize import lsq_linear
+
+    members = [(m, dict(v)) for m, v in members]
+
+    def declared(tables: Sequence[dict]) -> list:
+        return [d for (m, _), t in zip(members, tables) for d in m.declarations(t)]
+
+    fixed = declared([v for _, v in members])
+    Y0 = problem.simulate(problem.base_build(fixed), stop)
+    r0 = (problem.Y[:stop] - Y0) / problem.sigma[None, :]
+    cost0 = float(np.sum(r0**2))
+    cols, lo, hi = [], [], []
+    for k, (m, v) in enumerate(members):  # the members' own columns: once, shared by every candidate
+
+        def declare_member(values, k=k):
+            return declared([values if j == k else t for j, (_, t) in enumerate(members)])
+
+        c, a, b, _ = _sensitivities(problem, declare_member, v, m.effect.bounds(model0), Y0, stop)
+        cols, lo, hi = cols + c, lo + a, hi + b
+    scored = []
+    for cand in cands:
+        effect = cand.effect
+        values = None
+        try:
+            c, a, b, maps = _sensitivities(problem, lambda values: fixed + cand.declarations(values),
+                                           dict(effect.defaults(model0)), effect.bounds(model0), Y0, stop)
+            S = np.column_stack(cols + c)
+            sol = lsq_linear(S, r0.ravel(), bounds=(np.array(lo + a), np.array(hi + b)))
+            cost = float(np.sum((r0.ravel() - S @ sol.x) ** 2))
+            bounds = effect.bounds(model0)
+            alpha = sol.x[len(cols):]
+            values = {name: float(min(max(scale * x + offset, bounds[name][0]), bounds[name][1]))
+                      for name, x, (scale, offset) in zip(effect.defaults(model0), alpha, maps)}
+        except (FlexsimError, PluginError, ModelFileError, np.linalg.LinAlgError, ValueError) as exc:
+            cost = math.inf
+            if progress:
+                progress(f"screening {cand.label}{what}: {exc}")
+        scored.append((cost, cand, values))
+        if progress:
+            progress(f"screening {cand.label}{what}: a linearized step leaves {cost / max(cost0, 1e-300):.3g} of the "
+                     "fit-segment residual energy")
+    scored.sort(key=lambda item: item[0])
+    return scored, cost0
+
+
 def screen(problem, cands, model0, stop: int, keep: int = SCREEN_KEEP, progress: Callable[[str], None] | None = None):
     """The candidates worth a full fit: those whose linearized step removes most of the fit-segment residual.
 
@@ -509,52 +608,51 @@ def screen(problem, cands, model0, stop: int, keep: int = SCREEN_KEEP, progress:
     absent at p = 0) predicts the cost after a fit. The ``keep`` lowest are fitted; the others are reported as
     screened out. Returns (kept, notes).
     """
-    from scipy.optimize import lsq_linear
-
-    Y0 = problem.simulate(model0, stop)
-    r0 = (problem.Y[:stop] - Y0) / problem.sigma[None, :]
-    cost0 = float(np.sum(r0**2))
-    scored = []
-    for cand in cands:
-        effect = cand.effect
-        try:
-            defaults = effect.defaults(model0)
-            bounds = effect.bounds(model0)
-            cols, lo, hi = [], [], []
-            for p in effect.parameters:
-                values = dict(defaults)
-                Yp = problem.simulate(problem.model(cand, values), stop)
-                absent = bool(np.any(Yp != Y0))
-                if not absent:
-                    values[p.name] = 1.05 * defaults[p.name]
-                    Yp = problem.simulate(problem.model(cand, values), stop)
-                cols.append(((Yp - Y0) / problem.sigma[None, :]).ravel())
-                # α scales the step from p_0: p = α p_probe (absent at 0) or p = p_0 + α (0.05 p_0)
-                if absent:
-                    lo.append(0.0)
-                    hi.append(bounds[p.name][1] / values[p.name])
-                else:
-                    lo.append((bounds[p.name][0] / defaults[p.name] - 1.0) / 0.05)
-                    hi.append((bounds[p.name][1] / defaults[p.name] - 1.0) / 0.05)
-            S = np.column_stack(cols)
-            sol = lsq_linear(S, r0.ravel(), bounds=(np.array(lo), np.array(hi)))
-            cost = float(np.sum((r0.ravel() - S @ sol.x) ** 2))
-        except (FlexsimError, PluginError, ModelFileError, np.linalg.LinAlgError, ValueError) as exc:
-            cost = math.inf
-            if progress:
-                progress(f"screening {cand.label}: {exc}")
-        scored.append((cost, cand))
-        if progress:
-            progress(f"screening {cand.label}: a linearized step leaves {cost / max(cost0, 1e-300):.3g} of the "
-                     "fit-segment residual energy")
-    scored.sort(key=lambda item: item[0])
-    kept = [c for cost, c in scored[:keep] if math.isfinite(cost)]
+    scored, cost0 = _linearized(problem, cands, model0, stop, progress=progress)
+    kept = [c for cost, c, _ in scored[:keep] if math.isfinite(cost)]
     notes = [f"{c.label}: screened out (a linearized step leaves {cost / max(cost0, 1e-300):.3g} of the fit-segment "
-             f"residual energy; the {keep} best were fitted)" for cost, c in scored[keep:]]
+             f"residual energy; the {keep} best were fitted)" for cost, c, _ in scored[keep:]]
     return kept, notes
 
 
-def polish(problem: LargeMotionProblem, fit, model0, fine: Callable[[Sequence[dict]], NonlinearTwoLink],
+def additions(problem, members: Sequence, cands, model0, stop: int, keep: int = SEARCH_KEEP,
+              progress: Callable[[str], None] | None = None) -> list:
+    """The candidates the search for a set tries with ``members`` (fits, the set so far): a linearized step each.
+
+    The single fits are screened against the nominal model (:func:`screen`): an effect that is second in size
+    need not be among the :data:`SCREEN_KEEP` fitted then (variants of the first one's kind crowd it out).
+    Here every candidate of another kind is screened again on the residual the set leaves, by a linearized
+    step of the candidate together with the members (their columns about their fitted values, so that a
+    member that took up part of the candidate's signature gives it back). The ``keep`` best are returned as
+    :class:`flexsim.judge.candidates.CandidateFit` with the values of that step: the warm starts of the
+    search's joint fits (``flexsim.judge.combine.select``).
+    """
+    from flexsim.judge.candidates import CandidateFit
+
+    kinds = {f.candidate.name for f in members}
+    others = [c for c in cands if c.name not in kinds]
+    what = " with " + " + ".join(f.candidate.label for f in members)
+    scored, _ = _linearized(problem, others, model0, stop, [(f.candidate, f.parameters) for f in members],
+                            progress, what)
+    return [CandidateFit(c, parameters=values) for cost, c, values in scored[:keep] if math.isfinite(cost)]
+
+
+def correction_at(problem: LargeMotionProblem, declarations: Sequence[dict]) -> np.ndarray:
+    """The fit replays' correction y_fine(p) − y_fit(p) at the effects ``declarations``, over the whole record.
+
+    One replay on the converged mesh (:meth:`FitSettings.fine`); the fit-mesh one comes from the problem's cache
+    when it was made. Raises :class:`flexsim.errors.FlexsimError` when a replay fails.
+    """
+    coarse = problem.base_build(list(declarations))
+    Y_fit = problem.simulate(coarse) - problem.settings.correction
+    if np.any(np.abs(Y_fit) >= 0.5 * FAILED_RESIDUAL * problem.sigma[None, :]):
+        raise FlexsimError("the fit-mesh replay failed at these parameters")
+    Y_fine, _ = simulate_outputs(problem.settings.fine(declarations), problem.time, problem.U, problem.outputs,
+                                 problem.m.input_hold)
+    return Y_fine - Y_fit
+
+
+def polish(problem: LargeMotionProblem, fit, model0, fine: Callable[[Sequence[dict]], NonlinearTwoLink] | None = None,
            iterations: int = 1, progress: Callable[[str], None] | None = None, job=None) -> None:
     """Remove the fit mesh's bias from a fitted effect: the correction re-evaluated at the fitted parameters.
 
@@ -564,17 +662,21 @@ def polish(problem: LargeMotionProblem, fit, model0, fine: Callable[[Sequence[di
     y_fine(p̂) − y_fit(p̂), and fits again from p̂ (no scan): at its fixed point the corrected fit replay equals
     the fine one at the fitted parameters. ``fit`` (a :class:`flexsim.judge.candidates.CandidateFit`) is
     updated in place (parameters, uncertainty, full-record errors; with ``job``, the held-out judgement too).
-    The problem keeps the new correction: later fits (the search for a set) start from it.
+    The problem keeps the new correction: later fits (the search for a set) start from it. ``fine`` (the
+    converged model with the effects given) defaults to :meth:`FitSettings.fine`.
     """
     from flexsim.judge.fit import FitFailure, fit_parameters, judge
     from flexsim.judge.residuals import rms
 
     for _ in range(iterations):
         declaration = [fit.declaration()]
-        coarse = problem.model(fit.candidate, fit.parameters)
-        Y_fit = problem.simulate(coarse) - problem.settings.correction
-        Y_fine, _ = simulate_outputs(fine(declaration), problem.time, problem.U, problem.outputs, problem.m.input_hold)
-        problem.settings.correction = Y_fine - Y_fit
+        if fine is None:
+            problem.settings.correction = correction_at(problem, declaration)
+        else:
+            Y_fit = problem.simulate(problem.model(fit.candidate, fit.parameters)) - problem.settings.correction
+            Y_fine, _ = simulate_outputs(fine(declaration), problem.time, problem.U, problem.outputs,
+                                         problem.m.input_hold)
+            problem.settings.correction = Y_fine - Y_fit
         try:
             values, unc, at_bound, R = fit_parameters(problem, fit.candidate, model0, [None], start=fit.parameters,
                                                       scan=False)
@@ -592,3 +694,72 @@ def polish(problem: LargeMotionProblem, fit, model0, fine: Callable[[Sequence[di
         if job is not None:
             judged = judge(job, problem, fit.candidate, fit.parameters)
             fit.removed, fit.heldout, fit.score = judged["removed"], judged["heldout"], judged["score"]
+
+
+def polished_trial(trial: Callable, job, problem: LargeMotionProblem, model0, members: Sequence, tables: Sequence[dict]
+                   ) -> dict:
+    """A trial of the search (``flexsim.judge.combine.trial_set``) polished at its own values: plain data.
+
+    The set is fitted with the problem's correction (that of the set it grows from), the correction is
+    evaluated again at the fitted values of the whole set (:func:`correction_at`) and the set fitted again
+    from there (one defect-correction step, as :func:`polish`; on the last fit window only: it starts at the
+    optimum of the previous correction, inside the basin the growing windows found), and judged with it:
+    every trial is judged as the polished single winner is, whatever set the correction was made for. The
+    problem's correction is left as it was. A trial whose correction cannot be evaluated is returned as first
+    fitted.
+    """
+    out = trial(job, problem, model0, members, tables)
+    if "failure" in out:
+        return out
+    saved = problem.settings.correction
+    try:
+        problem.settings.correction = correction_at(
+            problem, [d for m, t in zip(members, out["tables"]) for d in m.declarations(t)])
+        again = trial(replace(job, stops=list(job.stops[-1:])), problem, model0, members, out["tables"])
+    except FlexsimError:
+        return out
+    finally:
+        problem.settings.correction = saved
+    return out if "failure" in again else again
+
+
+def polish_set(job, problem: LargeMotionProblem, model0, selection, iterations: int = 1,
+               progress: Callable[[str], None] | None = None) -> None:
+    """The chosen set's joint fit on the whole record with the correction at its own values (as :func:`polish`).
+
+    ``selection`` (``flexsim.judge.combine.Selection`` of two or more effects) is updated in place: the
+    members' parameters, uncertainties and bounds reached, the correlations and the whole-record errors. The
+    problem keeps the new correction.
+    """
+    from flexsim.judge.combine import JOINT_NFEV, Combination
+    from flexsim.judge.fit import FitFailure, fit_parameters, judge
+
+    fits = selection.fits
+    comb = Combination(tuple(f.candidate for f in fits))
+    values = comb.join([f.parameters for f in fits])
+    for _ in range(iterations):
+        try:
+            problem.settings.correction = correction_at(problem, comb.declarations(values))
+            info: dict = {}
+            new, unc, at_bound, _ = fit_parameters(problem, comb, model0, [None], start=values, scan=False,
+                                                   info=info, max_nfev=JOINT_NFEV)
+        except (FitFailure, PluginError, FlexsimError) as exc:
+            if progress:
+                progress(f"  the set not polished ({exc})")
+            return
+        if progress:
+            shown = ", ".join(f"{f.candidate.label}: {n} = {f.parameters[n]:.5g} -> {t[n]:.5g}"
+                              for f, t in zip(fits, comb.split(new)) for n in t)
+            progress(f"polished {comb.label} with the correction at the set's values: {shown}")
+        values = new
+        for i, (f, t, u) in enumerate(zip(fits, comb.split(values), comb.split(unc))):
+            f.parameters, f.uncertainty = dict(t), dict(u)
+            f.at_bound = [n.split(":", 1)[1] for n in at_bound if n.startswith(f"{i}:")]
+    whole = judge(job, problem, comb, values)["full"]
+    for f in fits:
+        f.full = dict(whole)
+    selection.full = whole
+    names = info.get("names", [])
+    labels = [f"{fits[int(n.split(':', 1)[0])].candidate.label}.{n.split(':', 1)[1]}" for n in names]
+    selection.correlation = {a: {b: float(info["correlation"][i, j]) for j, b in enumerate(labels)}
+                             for i, a in enumerate(labels)}
