@@ -143,6 +143,24 @@ def test_correction_at_makes_the_fit_replay_the_fine_one():
     assert np.all(nominal_error > 1e3 * error)  # and the nominal correction was off at these parameters
 
 
+def test_diagnose_finds_gravity_and_viscous_friction_at_joint_2():
+    """The default suite's case: a 0.5 s slew with gravity and viscous friction at joint 2 (values drawn in the
+    ranges of ``HIDDEN``), the candidates gravity and joint viscous friction (joint 1, 2 or all: the variants
+    compete for the second place). 10-20 s on the 2-core machine at load 1-5."""
+    from flexsim.judge.diagnose import diagnose
+
+    rng = np.random.default_rng(2)
+    hidden = []
+    for declaration, key, (lo, hi) in (HIDDEN["gravity"], ({"name": "joint_viscous_friction", "joint": "2"}, "b",
+                                                            HIDDEN["viscous_joint_1"][2])):
+        hidden.append({**declaration, key: float(np.exp(rng.uniform(np.log(lo), np.log(hi))))})
+    spec = _spec(8)
+    meas = _slew(spec, 0.5, hidden)
+    d = diagnose(spec, meas, names=["gravity", "joint_viscous_friction"], max_elements=32)
+    _check_set(d, hidden)
+    assert [st.action for st in d.selection.steps] == ["add gravity", "add joint_viscous_friction at joint 2"]
+
+
 #: seeds of the drawn pairs (``_pair``), each a slow case
 SLOW_PAIRS = (1, 2, 3)
 
