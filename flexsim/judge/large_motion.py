@@ -661,9 +661,11 @@ def polish(problem: LargeMotionProblem, fit, model0, fine: Callable[[Sequence[di
     noise_std in the joint angles). One defect-correction step re-evaluates the correction at p̂,
     y_fine(p̂) − y_fit(p̂), and fits again from p̂ (no scan): at its fixed point the corrected fit replay equals
     the fine one at the fitted parameters. ``fit`` (a :class:`flexsim.judge.candidates.CandidateFit`) is
-    updated in place (parameters, uncertainty, full-record errors; with ``job``, the held-out judgement too).
-    The problem keeps the new correction: later fits (the search for a set) start from it. ``fine`` (the
-    converged model with the effects given) defaults to :meth:`FitSettings.fine`.
+    updated in place (parameters, uncertainty, full-record errors; with ``job``, the held-out judgement too,
+    made with the correction evaluated once more at the new values: the converged model's judgement at them,
+    as the search judges its polished trials, :func:`polished_trial`). The problem keeps the last correction:
+    later fits (the search for a set) start from it. ``fine`` (the converged model with the effects given)
+    defaults to :meth:`FitSettings.fine`.
     """
     from flexsim.judge.fit import FitFailure, fit_parameters, judge
     from flexsim.judge.residuals import rms
@@ -691,9 +693,14 @@ def polish(problem: LargeMotionProblem, fit, model0, fine: Callable[[Sequence[di
         S, Y = problem.sigma, problem.Y
         fit.full = {c: (rms(R[:, j] * S[j]) / (rms(Y[:, j]) or 1.0), float(rms(R[:, j])))
                     for j, c in enumerate(problem.outputs)}
-        if job is not None:
-            judged = judge(job, problem, fit.candidate, fit.parameters)
-            fit.removed, fit.heldout, fit.score = judged["removed"], judged["heldout"], judged["score"]
+    if job is not None:
+        try:
+            problem.settings.correction = correction_at(problem, [fit.declaration()])
+        except FlexsimError as exc:
+            if progress:
+                progress(f"  judged with the correction before the polish ({exc})")
+        judged = judge(job, problem, fit.candidate, fit.parameters)
+        fit.removed, fit.heldout, fit.score = judged["removed"], judged["heldout"], judged["score"]
 
 
 def polished_trial(trial: Callable, job, problem: LargeMotionProblem, model0, members: Sequence, tables: Sequence[dict]
@@ -703,24 +710,37 @@ def polished_trial(trial: Callable, job, problem: LargeMotionProblem, model0, me
     The set is fitted with the problem's correction (that of the set it grows from), the correction is
     evaluated again at the fitted values of the whole set (:func:`correction_at`) and the set fitted again
     from there (one defect-correction step, as :func:`polish`; on the last fit window only: it starts at the
-    optimum of the previous correction, inside the basin the growing windows found), and judged with it:
-    every trial is judged as the polished single winner is, whatever set the correction was made for. The
+    optimum of the previous correction, inside the basin the growing windows found). It is judged with the
+    correction evaluated once more at those values, where the corrected fit replay is the converged one
+    (:func:`correction_at`): every trial's held-out score, and the polished winner's (:func:`polish`), are
+    those of the converged model at its fitted values, whatever set the correction was first made for. The
     problem's correction is left as it was. A trial whose correction cannot be evaluated is returned as first
     fitted.
     """
+    from flexsim.judge.combine import Combination
+    from flexsim.judge.fit import FitFailure, judge
+
     out = trial(job, problem, model0, members, tables)
     if "failure" in out:
         return out
     saved = problem.settings.correction
+    comb = Combination(tuple(members))
+
+    def declared(result):
+        return comb.declarations(comb.join(result["tables"]))
+
     try:
-        problem.settings.correction = correction_at(
-            problem, [d for m, t in zip(members, out["tables"]) for d in m.declarations(t)])
+        problem.settings.correction = correction_at(problem, declared(out))
         again = trial(replace(job, stops=list(job.stops[-1:])), problem, model0, members, out["tables"])
-    except FlexsimError:
+        if "failure" in again:
+            return out
+        problem.settings.correction = correction_at(problem, declared(again))
+        again.update(judge(job, problem, comb, comb.join(again["tables"])))
+    except (FlexsimError, FitFailure):
         return out
     finally:
         problem.settings.correction = saved
-    return out if "failure" in again else again
+    return again
 
 
 def polish_set(job, problem: LargeMotionProblem, model0, selection, iterations: int = 1,
@@ -728,8 +748,8 @@ def polish_set(job, problem: LargeMotionProblem, model0, selection, iterations: 
     """The chosen set's joint fit on the whole record with the correction at its own values (as :func:`polish`).
 
     ``selection`` (``flexsim.judge.combine.Selection`` of two or more effects) is updated in place: the
-    members' parameters, uncertainties and bounds reached, the correlations and the whole-record errors. The
-    problem keeps the new correction.
+    members' parameters, uncertainties and bounds reached, the correlations and the whole-record errors (with the
+    correction evaluated once more at the values reached). The problem keeps that correction.
     """
     from flexsim.judge.combine import JOINT_NFEV, Combination
     from flexsim.judge.fit import FitFailure, fit_parameters, judge
@@ -755,6 +775,10 @@ def polish_set(job, problem: LargeMotionProblem, model0, selection, iterations: 
         for i, (f, t, u) in enumerate(zip(fits, comb.split(values), comb.split(unc))):
             f.parameters, f.uncertainty = dict(t), dict(u)
             f.at_bound = [n.split(":", 1)[1] for n in at_bound if n.startswith(f"{i}:")]
+    try:  # the whole-record errors of the converged model at the values reached (as polish judges)
+        problem.settings.correction = correction_at(problem, comb.declarations(values))
+    except FlexsimError:
+        pass
     whole = judge(job, problem, comb, values)["full"]
     for f in fits:
         f.full = dict(whole)
