@@ -55,6 +55,14 @@ sensitivity replay per parameter) and only the :data:`SCREEN_KEEP` most
 promising are fitted; replays are cached by the arm's physics, so sensor gains
 cost none; and the best candidate is polished by one defect-correction step
 (the correction evaluated again at its fitted values on the converged mesh).
+
+**Sets** (:func:`additions`, :func:`polished_trial`, :func:`polish_set`). The
+search for several effects (``flexsim.judge.combine.select``) takes its
+candidates from a second linearized screening, with the winner; each of its
+trials is polished at its own values and judged with the correction at them
+(the converged model's judgement), and the chosen set is polished on the
+whole record. The correction travels with every task to the worker
+processes (``flexsim.judge.diagnose``).
 """
 
 from __future__ import annotations
