@@ -143,22 +143,44 @@ def test_correction_at_makes_the_fit_replay_the_fine_one():
     assert np.all(nominal_error > 1e3 * error)  # and the nominal correction was off at these parameters
 
 
-def test_diagnose_finds_gravity_and_viscous_friction_at_joint_2():
-    """The default suite's case: a 0.5 s slew with gravity and viscous friction at joint 2 (values drawn in the
-    ranges of ``HIDDEN``), the candidates gravity and joint viscous friction (joint 1, 2 or all: the variants
-    compete for the second place). 10-20 s on the 2-core machine at load 1-5."""
-    from flexsim.judge.diagnose import diagnose
-
+def _gravity_and_joint_2_viscous():
+    """A 0.5 s slew with gravity and viscous friction at joint 2 (values drawn in the ranges of ``HIDDEN``)."""
     rng = np.random.default_rng(2)
     hidden = []
     for declaration, key, (lo, hi) in (HIDDEN["gravity"], ({"name": "joint_viscous_friction", "joint": "2"}, "b",
                                                             HIDDEN["viscous_joint_1"][2])):
         hidden.append({**declaration, key: float(np.exp(rng.uniform(np.log(lo), np.log(hi))))})
     spec = _spec(8)
-    meas = _slew(spec, 0.5, hidden)
-    d = diagnose(spec, meas, names=["gravity", "joint_viscous_friction"], max_elements=32)
+    return hidden, spec, _slew(spec, 0.5, hidden)
+
+
+#: the candidates of the default case: gravity and joint viscous friction (joint 1, 2 or all: the variants
+#: compete for the second place)
+PAIR_CANDIDATES = ["gravity", "joint_viscous_friction"]
+
+
+def test_diagnose_finds_gravity_and_viscous_friction_at_joint_2():
+    """The default suite's case (10-20 s on the 2-core machine at load 1-5)."""
+    from flexsim.judge.diagnose import diagnose
+
+    hidden, spec, meas = _gravity_and_joint_2_viscous()
+    d = diagnose(spec, meas, names=PAIR_CANDIDATES, max_elements=32)
     _check_set(d, hidden)
     assert [st.action for st in d.selection.steps] == ["add gravity", "add joint_viscous_friction at joint 2"]
+
+
+@pytest.mark.slow(reason="the default case diagnosed twice, in one process and on two workers: 32-48 s at load 5")
+def test_the_set_does_not_depend_on_the_workers():
+    """The search's tasks give the same numbers in the worker processes as in this one (the correction each
+    task carries is the parent's): the same set, values and uncertainties to the last bit."""
+    from flexsim.judge.diagnose import diagnose
+
+    _, spec, meas = _gravity_and_joint_2_viscous()
+    found = []
+    for workers in (1, 2):
+        d = diagnose(spec, meas, names=PAIR_CANDIDATES, max_elements=32, workers=workers)
+        found.append([(f.candidate.key, f.parameters, f.uncertainty) for f in d.effects] + [d.selection.score])
+    assert found[0] == found[1]
 
 
 #: seeds of the drawn pairs (``_pair``), each a slow case
