@@ -29,18 +29,17 @@ search adds effects one at a time (``flexsim.judge.diagnose``, step 7):
 4. **Swap step** (sequential replacement; Miller, *Subset Selection in
    Regression*, 2nd ed., 2002, sec. 3.3). A greedy path can take a wrong
    first member that mimics a true one (a tip inertia for a hub inertia error)
-   and then refuse the true one as correlated with it. So after the backward
-   check, while the set leaves held-out excess error, every member is
-   replaced in turn by every candidate not in the set (of a kind distinct
-   from the other members; a candidate refused as correlated with a member
-   may replace that member), each such set is screened like the forward
-   trials, the :data:`TRY` best that screen below the set itself on the fit
+   and then refuse the true one as correlated with it. So when no forward
+   trial lowers the score, or when the set is full (:data:`MAX_EFFECTS`), and
+   the set leaves held-out excess error, every member is replaced in turn by
+   every candidate not in the set (of a kind distinct from the other members;
+   a candidate refused as correlated with a member may replace that member),
+   each such set is screened like the forward trials, the :data:`TRY` best that screen below the set itself on the fit
    segment are fitted jointly, and the best one replaces the set when its
    held-out score is lower and it passes the identifiability rule of step 2
    (the new member joins the end of the set; the backward check follows).
-   Repeated while a swap is taken (at most :data:`MAX_SWAPS` swaps per step).
-   Swaps are also tried when no forward trial lowers the score; a swap taken
-   then opens another forward step.
+   Repeated while a swap is taken (at most :data:`MAX_SWAPS` swaps in a row);
+   a swap taken opens another forward step.
 5. **Stop** when the held-out excess error Σ_c sqrt((r_c² − 1 − δ)+) of the
    set is zero (the noise explains what is left), when neither a forward trial
    nor a swap lowers the score, or at :data:`MAX_EFFECTS` effects.
@@ -474,7 +473,7 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
                           [dict(x) for x in current["tables"]], current["score"], current["removed"],
                           dict(current["heldout"]), dict(current["full"])))
         current = _backward(job, run, current, say, steps)
-        if len(current["members"]) >= 2 and _excess_left(job, current["heldout"]) > 0:
+        if len(current["members"]) >= MAX_EFFECTS and _excess_left(job, current["heldout"]) > 0:
             swapped = _swaps(job, run, current, singles, fs, say, steps, notes)
             if swapped is not current:
                 refused.clear()
