@@ -27,22 +27,26 @@ def _liu(elements: int):
     return spec, modelfile.build(spec)
 
 
-def test_modal_recurrence_equals_the_dense_product():
+@pytest.mark.parametrize("every", [1, 3, 7, 400])
+def test_modal_recurrence_equals_the_dense_product(every):
+    """Stepped from output to output (e steps at a time, the tail of 300 % e steps after the last output, e > n):
+    the states at the outputs and the last state of the step-by-step product, with an input inside the step."""
     rng = np.random.default_rng(1)
     P = rng.normal(size=(12, 12))
     P *= 0.97 / np.max(np.abs(np.linalg.eigvals(P)))
-    Q0, Q1 = rng.normal(size=(12, 2)), rng.normal(size=(12, 2))
-    R = rng.normal(size=(301, 2))
+    Q0, Q1, Qi = rng.normal(size=(12, 2)), rng.normal(size=(12, 2)), rng.normal(size=(12, 2))
+    R, S = rng.normal(size=(301, 2)), rng.normal(size=(300, 2))
     x = rng.normal(size=12)
-    rec = ModalRecurrence.of(P, Q0, Q1)
-    X, last = rec.run(x, R, every=3)
+    lam, V = np.linalg.eig(P)
+    rec = ModalRecurrence.from_eig(lam, V, Q0, Q1, inner=[(Qi, np.ones(12))])
+    X, last = rec.run(x, R, every=every, inner=[S])
     ref = [x]
     for k in range(300):
-        x = P @ x + Q0 @ R[k] + Q1 @ R[k + 1]
+        x = P @ x + Q0 @ R[k] + Q1 @ R[k + 1] + Qi @ S[k]
         ref.append(x)
     ref = np.array(ref)
     # round-off: cond(V) (here < 1e3) units of 1e-16 per step, accumulated over 300 steps
-    np.testing.assert_allclose(X, ref[::3], rtol=0, atol=1e-10 * np.abs(ref).max())
+    np.testing.assert_allclose(X, ref[::every], rtol=0, atol=1e-10 * np.abs(ref).max())
     np.testing.assert_allclose(last, ref[-1], rtol=0, atol=1e-10 * np.abs(ref).max())
 
 

@@ -1,9 +1,12 @@
 """A constant linear recurrence x_{k+1} = P x_k + Q0 r_k + Q1 r_{k+1} stepped in modal coordinates, O(n) per step.
 
 With P = V diag(λ) V⁻¹ (one eigen-decomposition) the recurrence splits into
-scalar ones, ξ_{k+1} = λ ξ_k + w_k with w_k = V⁻¹ (Q0 r_k + Q1 r_{k+1}), each
-a first-order recursive filter run in compiled code over all the steps
-(``scipy.signal.lfilter``), so no Python loop runs per step. P is real: its
+scalar ones, ξ_{k+1} = λ ξ_k + w_k with w_k = V⁻¹ (Q0 r_k + Q1 r_{k+1}). Only
+the states at the outputs (every e steps) are formed: over an output interval
+ξ_{k+e} = λ^e ξ_k + Σ_{i<e} λ^(e-1-i) w_{k+i}, the sums of all intervals one
+matrix product of the inputs, and each mode's recurrence from output to output
+a first-order recursive filter run in compiled code (``scipy.signal.lfilter``),
+so no Python loop runs per step or per output. P is real: its
 complex eigenvalues come in conjugate pairs with conjugate eigenvectors
 (LAPACK ``dgeev``), and a pair contributes 2 Re(v ξ) to x; only one mode of
 each pair is stepped, so the states stay real and the work is that of the
@@ -28,8 +31,8 @@ from scipy.signal import lfilter
 #: largest cond(V) accepted: the closed Liu loop (cond 2.5e6 at 32 elements after balancing) moved its
 #: control input by 7e-7 of its peak against the dense product, the open loop (cond 1e2) by 7e-10 at most
 MAX_CONDITION = 1e4
-#: modal inputs held per chunk (modes x steps): 2^19 complex numbers, 8 MB, so that a chunk stays in the cache
-#: (measured at 256 elements, 512 modes, 8000 steps, load 6: stepping 0.53 s with chunks of 8192 steps, 0.44 s)
+#: modal inputs held per chunk (modes x output intervals): 2^19 complex numbers, 8 MB (measured at 256 elements,
+#: 512 modes, 2000 outputs, load 5: stepping 0.15-0.19 s with 2^17, 0.076-0.087 s with 2^19, 0.075-0.11 s with 2^21)
 CHUNK_VALUES = 2**19
 
 
@@ -119,36 +122,57 @@ class ModalRecurrence:
         out @ x_k instead, shape (n // every + 1, p): O(p k) per output, not O(nx k).
         ``progress`` is called with the fraction of the steps done, about twice a second.
 
+        The recurrence is stepped from output to output (e = ``every`` steps at a
+        time): ξ_{k+e} = λ^e ξ_k + Σ_{i<e} λ^{e-1-i} w_{k+i}, the inner sum one
+        matrix product of the e steps' inputs for all outputs at once; the same map
+        as e single steps (the same terms, associated differently), and only the
+        states at the outputs are formed.
+
         Returns shapes (n // every + 1, nx) and (nx,). Raises FloatingPointError when a
         state is not finite (a growing mode).
         """
         n = R.shape[0] - 1
-        k_out = np.arange(0, n + 1, every)
+        every = int(every)
+        n_out = n // every + 1
+        k = self.lam.size
+        # all inputs of a step side by side, (r_k, r_{k+1}, inner samples): u_k = U[k], w_k = W u_k
+        W = np.hstack([self.W0, self.W1, *self.W_inner[: len(inner)]])
+        U = np.hstack([R[:-1], R[1:], *inner])
+        ncol = W.shape[1]
+        powers = np.empty((every + 1, k), dtype=complex)   # λ^i by repeated products, i = 0..e
+        powers[0] = 1.0
+        for i in range(every):
+            powers[i + 1] = powers[i] * self.lam
+        mu = powers[every]
+        # the e steps of an output interval in one row: step i of the interval enters through λ^(e-1-i) W
+        W_interval = (powers[every - 1 :: -1][:, :, None] * W[None, :, :]).transpose(1, 0, 2).reshape(k, every * ncol)
         # mode-major (one contiguous row per mode): each filter streams its own inputs and outputs
-        xi = np.empty((self.lam.size, k_out.size), dtype=complex)
+        xi = np.empty((k, n_out), dtype=complex)
         state = self.Vinv @ x0.astype(complex)
         xi[:, 0] = state
-        row = 1
         last_report = time.perf_counter()
-        # all inputs of a step side by side, (r_k, r_{k+1}, inner samples), in one complex product per chunk
-        W = np.hstack([self.W0, self.W1, *self.W_inner[: len(inner)]])
-        inputs = np.hstack([R[:-1], R[1:], *inner]).T.astype(complex)
-        chunk = int(np.clip(CHUNK_VALUES // max(self.lam.size, 1), 256, 8192))
-        for start in range(0, n, chunk):
-            stop = min(start + chunk, n)
-            w = W @ inputs[:, start:stop]   # w_k, k = start..stop-1
-            steps = np.arange(start + 1, stop + 1)
-            pick = np.flatnonzero(steps % every == 0)
-            for j, lam in enumerate(self.lam):
-                y = lfilter([1.0], [1.0, -lam], w[j], zi=[lam * state[j]])[0]   # ξ_{start+1..stop}
-                xi[j, row : row + pick.size] = y[pick]
+        chunk = int(np.clip(CHUNK_VALUES // max(k, 1), 256, 1 << 16))   # outputs per chunk
+        for start in range(0, n_out - 1, chunk):
+            stop = min(start + chunk, n_out - 1)
+            rows = U[start * every : stop * every].reshape(stop - start, every * ncol)
+            drive = W_interval.real @ rows.T + 1j * (W_interval.imag @ rows.T)   # (modes, outputs)
+            for j in range(k):
+                y = lfilter([1.0], [1.0, -mu[j]], drive[j], zi=[mu[j] * state[j]])[0]   # ξ at outputs start+1..stop
+                xi[j, start + 1 : stop + 1] = y
                 state[j] = y[-1]
-            row += pick.size
             if not np.all(np.isfinite(state)):
-                raise FloatingPointError(f"non-finite state at step {stop}")
+                raise FloatingPointError(f"non-finite state at step {stop * every}")
             if progress is not None and time.perf_counter() - last_report > 0.5:
-                progress(stop / n)
+                progress(stop * every / n)
                 last_report = time.perf_counter()
+        # the steps after the last output (fewer than e): the same sum over the tail's t steps
+        tail = n - (n_out - 1) * every
+        if tail:
+            u = U[n - tail :].reshape(tail * ncol)
+            W_tail = (powers[tail - 1 :: -1][:, :, None] * W[None, :, :]).transpose(1, 0, 2).reshape(k, tail * ncol)
+            state = powers[tail] * state + W_tail @ u
+            if not np.all(np.isfinite(state)):
+                raise FloatingPointError(f"non-finite state at step {n}")
         Vout = self.V if out is None else out @ self.V
         return (Vout @ (xi * self.weight[:, None])).real.T, ((state * self.weight) @ self.V.T).real
 
