@@ -80,6 +80,7 @@ def compare(elements: int, integrator: str = "newmark", repeat: int = REPEAT) ->
                for c in new.channels)
     return {"resolve": resolve, "before": min(before), "after": min(after), "stepping": min(stepping),
             "setup": new.metadata["stats"]["setup_time"], "path": new.metadata["stats"]["linear_path"],
+            "stability": new.metadata["stats"].get("stability_check_time", float("nan")),
             "steps": new.metadata["stats"]["steps"], "difference": diff}
 
 

@@ -31,9 +31,9 @@ from scipy.signal import lfilter
 #: largest cond(V) accepted: the closed Liu loop (cond 2.5e6 at 32 elements after balancing) moved its
 #: control input by 7e-7 of its peak against the dense product, the open loop (cond 1e2) by 7e-10 at most
 MAX_CONDITION = 1e4
-#: modal inputs held per chunk (modes x output intervals): 2^19 complex numbers, 8 MB (measured at 256 elements,
-#: 512 modes, 2000 outputs, load 5: stepping 0.15-0.19 s with 2^17, 0.076-0.087 s with 2^19, 0.075-0.11 s with 2^21)
-CHUNK_VALUES = 2**19
+#: modal states held per block of modes (modes x outputs): 2^16 complex numbers, 1 MB, so that a block's inputs
+#: and states stay in the cache while it is filtered and summed into the outputs
+MODE_BLOCK_VALUES = 2**16
 
 
 @dataclass(frozen=True)
@@ -120,7 +120,7 @@ class ModalRecurrence:
         ``inner`` holds the inputs inside the steps, one array of shape (n, nr) per
         matrix of ``W_inner``. With ``out`` (shape (p, nx)) the first array holds
         out @ x_k instead, shape (n // every + 1, p): O(p k) per output, not O(nx k).
-        ``progress`` is called with the fraction of the steps done, about twice a second.
+        ``progress`` is called with the fraction of the work done (modes stepped), about twice a second.
 
         The recurrence is stepped from output to output (e = ``every`` steps at a
         time): ξ_{k+e} = λ^e ξ_k + Σ_{i<e} λ^{e-1-i} w_{k+i}, the inner sum one
@@ -146,24 +146,30 @@ class ModalRecurrence:
         mu = powers[every]
         # the e steps of an output interval in one row: step i of the interval enters through λ^(e-1-i) W
         W_interval = (powers[every - 1 :: -1][:, :, None] * W[None, :, :]).transpose(1, 0, 2).reshape(k, every * ncol)
-        # mode-major (one contiguous row per mode): each filter streams its own inputs and outputs
-        xi = np.empty((k, n_out), dtype=complex)
+        rows = U[: (n_out - 1) * every].reshape(n_out - 1, every * ncol)
+        Vout = self.V if out is None else out @ self.V
+        Y = np.zeros((Vout.shape[0], n_out))
         state = self.Vinv @ x0.astype(complex)
-        xi[:, 0] = state
         last_report = time.perf_counter()
-        chunk = int(np.clip(CHUNK_VALUES // max(k, 1), 256, 1 << 16))   # outputs per chunk
-        for start in range(0, n_out - 1, chunk):
-            stop = min(start + chunk, n_out - 1)
-            rows = U[start * every : stop * every].reshape(stop - start, every * ncol)
-            drive = W_interval.real @ rows.T + 1j * (W_interval.imag @ rows.T)   # (modes, outputs)
-            for j in range(k):
-                y = lfilter([1.0], [1.0, -mu[j]], drive[j], zi=[mu[j] * state[j]])[0]   # ξ at outputs start+1..stop
-                xi[j, start + 1 : stop + 1] = y
-                state[j] = y[-1]
-            if not np.all(np.isfinite(state)):
-                raise FloatingPointError(f"non-finite state at step {stop * every}")
+        # a block of modes at a time, all outputs: its inputs are formed, filtered while in the cache, and summed
+        # into the outputs, so no (modes x outputs) array is held and each mode is one filter call
+        block = int(max(1, MODE_BLOCK_VALUES // max(n_out, 1)))
+        for j0 in range(0, k, block):
+            j1 = min(k, j0 + block)
+            Wb = W_interval[j0:j1]
+            drive = Wb.real @ rows.T + 1j * (Wb.imag @ rows.T)   # (modes of the block, outputs 1..)
+            xi = np.empty((j1 - j0, n_out), dtype=complex)   # mode-major: each filter streams its own row
+            xi[:, 0] = state[j0:j1]
+            for j in range(j0, j1):
+                if n_out > 1:
+                    y = lfilter([1.0], [1.0, -mu[j]], drive[j - j0], zi=[mu[j] * state[j]])[0]   # ξ at the outputs
+                    xi[j - j0, 1:] = y
+                    state[j] = y[-1]
+            if not np.all(np.isfinite(state[j0:j1])):
+                raise FloatingPointError(f"non-finite state by step {(n_out - 1) * every}")
+            Y += (Vout[:, j0:j1] @ (xi * self.weight[j0:j1, None])).real
             if progress is not None and time.perf_counter() - last_report > 0.5:
-                progress(stop * every / n)
+                progress(j1 / k)
                 last_report = time.perf_counter()
         # the steps after the last output (fewer than e): the same sum over the tail's t steps
         tail = n - (n_out - 1) * every
@@ -173,8 +179,7 @@ class ModalRecurrence:
             state = powers[tail] * state + W_tail @ u
             if not np.all(np.isfinite(state)):
                 raise FloatingPointError(f"non-finite state at step {n}")
-        Vout = self.V if out is None else out @ self.V
-        return (Vout @ (xi * self.weight[:, None])).real.T, ((state * self.weight) @ self.V.T).real
+        return Y.T, ((state * self.weight) @ self.V.T).real
 
 
 def energy_coordinates(Mr: np.ndarray, Kr: np.ndarray, n1: int) -> tuple[np.ndarray, np.ndarray] | None:

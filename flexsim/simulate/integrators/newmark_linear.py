@@ -122,8 +122,10 @@ class NewmarkLinearPath:
             if progress is not None:
                 progress(1.0, self.t + n_steps * self.h)
         else:
+            check0 = _time.perf_counter()
             self._check_stable(P, rho)
             wall1 = _time.perf_counter()
+            self.stats["stability_check_time"] = wall1 - check0
             X, s = self._block_recurrence(P, Q0, Q1, s0, R, every, project, lift, report)
             self.stats["linear_path"] = "blocks"
             if progress is not None:
