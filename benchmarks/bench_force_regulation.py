@@ -90,7 +90,8 @@ def main() -> None:
     for elements in (16, 32, 64):
         r = compare(elements)
         print(f"{elements:3d} elements, {r['steps']} steps: before {r['before']:.3f} s, after {r['after']:.3f} s "
-              f"({r['before'] / r['after']:.1f}x; {r['path']} path: set-up {r['setup']:.3f} s, stepping "
+              f"({r['before'] / r['after']:.1f}x; {r['path']} path: set-up {r['setup']:.3f} s (stability check "
+              f"{r['stability']:.3f} s), stepping "
               f"{r['stepping']:.3f} s; resolve {r['resolve']:.3f} s); channels differ by <= {r['difference']:.1e} "
               "of their peaks")
 

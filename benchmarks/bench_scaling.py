@@ -71,7 +71,7 @@ def _open_run(path, elements, dt, integrator="newmark"):
     over = {"outputs.fields": False, "mesh.elements": elements, "solver.dt": dt, "outputs.every": int(round(1e-3 / dt)),
             "solver.integrator": integrator}
     rs = runner.resolve(scenario.load(path, over))
-    wall, _, _, res = best(rs, 1 if path == OPEN_EXUDYN else REPEAT)
+    wall, _, _, res = best(rs, 1 if path == OPEN_EXUDYN else 2 * REPEAT)
     return wall, open_loop_error(res, over)
 
 
@@ -117,7 +117,7 @@ def scaling(quick: bool) -> None:
         for n in levels:
             sc = scenario.load(OPEN, {"mesh.elements": n, "outputs.fields": False, "solver.integrator": integrator})
             rs = runner.resolve(sc)
-            wall, step, setup, res = best(rs, 1 if n >= 128 else REPEAT)
+            wall, step, setup, res = best(rs, 2 if n >= 256 else REPEAT)
             walls.append(wall)
             steps.append(step)
             setups.append(setup)
@@ -148,7 +148,8 @@ def force_regulation() -> None:
 
 def main(argv=None) -> None:
     quick = "--quick" in (sys.argv[1:] if argv is None else argv)
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; best of {REPEAT} (1 above 64 elements)")
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; best of {REPEAT} runs (section 1: "
+          f"{2 * REPEAT}, exudyn 1; section 2: 2 at 256 elements)")
     print("   (uptime: " + os.popen("uptime").read().strip() + ")")
     custom_vs_exudyn(quick)
     scaling(quick)
