@@ -76,7 +76,8 @@ def _open_run(path, elements, dt, integrator="newmark"):
 
 
 def custom_vs_exudyn(quick: bool) -> None:
-    print("1. Open loop (0.9 N m ramp, 2 s, outputs every 1 ms, channels only): custom against exudyn at equal accuracy")
+    print("1. Open loop (0.9 N m ramp, 2 s, outputs every 1 ms, channels only): custom against exudyn at equal accuracy "
+          "(goal: >= 100x)")
     try:
         exu = {key: _open_run(OPEN_EXUDYN, *key) for key in EXUDYN_GRID} if not quick else {}
     except Exception as exc:   # the optional backend may be missing: say so and go on
@@ -111,7 +112,8 @@ def custom_vs_exudyn(quick: bool) -> None:
 def scaling(quick: bool) -> None:
     levels = (8, 16, 32, 64, 128) if quick else (8, 16, 32, 64, 128, 256)
     print(f"2. Cost growth, open loop 2 s at dt = 2.5e-4 (8000 steps), channels only, elements {levels}; "
-          "the set-up (step matrices, one eigen-decomposition) is O(n^3) once, the stepping O(n) per step")
+          "the set-up (step matrices, one eigen-decomposition) is O(n^3) once, the stepping O(n) per step "
+          "(goal: stepping exponent <= 1.2 from 16 to 256 elements)")
     for integrator in ("newmark", "exact"):
         walls, steps, setups = [], [], []
         for n in levels:
