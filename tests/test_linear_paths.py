@@ -148,3 +148,13 @@ def test_channels_alone_equal_the_channels_of_the_kept_states(integrator):
     for name, y in full.channels.items():
         # the same modal sums in another order: round-off of the change of basis (cond(V) = 25 at 8 elements)
         np.testing.assert_allclose(alone.channels[name], y, rtol=0, atol=1e-11 * max(np.abs(y).max(), 1e-300))
+
+
+def test_lifted_step_map_by_row_selection_is_the_product_of_the_lifting():
+    """E P L, E (P L_r + Q0), E Q1 with E applied by indexing: the same numbers as the products (E selects rows)."""
+    _, model = _liu(8)
+    it = Newmark(model, 2.5e-4, lambda t: np.zeros((np.size(t), 1)))
+    P, Q0, Q1 = it.linear_step_matrices()
+    L, L_r, E = it._lifting()
+    for got, ref in zip(it._lifted_step_matrices(L, L_r, E), (E @ P @ L, E @ (P @ L_r + Q0), E @ Q1)):
+        np.testing.assert_array_equal(got, ref)
