@@ -31,8 +31,8 @@ from scipy.signal import lfilter
 #: largest cond(V) accepted: the closed Liu loop (cond 2.5e6 at 32 elements after balancing) moved its
 #: control input by 7e-7 of its peak against the dense product, the open loop (cond 1e2) by 7e-10 at most
 MAX_CONDITION = 1e4
-#: modal states held per block of modes (modes x outputs): 2^16 complex numbers, 1 MB, so that a block's inputs
-#: and states stay in the cache while it is filtered and summed into the outputs
+#: modal states held per block of modes (modes x outputs): 2^16 complex numbers, 1 MB (measured at 256 elements,
+#: 512 modes, 2000 outputs, load 6: stepping 0.070-0.073 s for 2^14 to 2^18, 0.079 s for 2^13, 0.134 s for 2^11)
 MODE_BLOCK_VALUES = 2**16
 
 
