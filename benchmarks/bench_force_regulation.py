@@ -80,6 +80,7 @@ def compare(elements: int, integrator: str = "newmark", repeat: int = REPEAT) ->
                for c in new.channels)
     return {"resolve": resolve, "before": min(before), "after": min(after), "stepping": min(stepping),
             "setup": new.metadata["stats"]["setup_time"], "path": new.metadata["stats"]["linear_path"],
+            "stability": new.metadata["stats"].get("stability_check_time", float("nan")),
             "steps": new.metadata["stats"]["steps"], "difference": diff}
 
 
@@ -89,7 +90,8 @@ def main() -> None:
     for elements in (16, 32, 64):
         r = compare(elements)
         print(f"{elements:3d} elements, {r['steps']} steps: before {r['before']:.3f} s, after {r['after']:.3f} s "
-              f"({r['before'] / r['after']:.1f}x; {r['path']} path: set-up {r['setup']:.3f} s, stepping "
+              f"({r['before'] / r['after']:.1f}x; {r['path']} path: set-up {r['setup']:.3f} s (stability check "
+              f"{r['stability']:.3f} s), stepping "
               f"{r['stepping']:.3f} s; resolve {r['resolve']:.3f} s); channels differ by <= {r['difference']:.1e} "
               "of their peaks")
 
