@@ -43,6 +43,7 @@ from flexsim.registry import Parameter
 from flexsim.result import Result
 from flexsim.simulate.integrators.base import InputFunction, initial_coordinates, register_integrator
 from flexsim.simulate.integrators.newmark_linear import NewmarkLinearPath
+from flexsim.simulate.integrators.newmark_nonlinear import LocalForces, ReducedNewton
 
 #: progress(fraction_done, t) is called about twice a second on long runs
 ProgressCallback = Callable[[float, float], None]
@@ -126,6 +127,8 @@ class NewmarkFamily(NewmarkLinearPath):
         self.state = self._pack(q, v, a, mu, z, zdot)
         self._factor()
         self.stats = {"steps": 0, "factorizations": 1, "newton_iterations": 0}
+        if not model.is_linear:
+            self.stats["newton_path"] = self._newton.path if self._newton is not None else "full, dense"
 
     # ------------------------------------------------------------------ utils
     def _r(self, t: float) -> np.ndarray:
@@ -201,6 +204,10 @@ class NewmarkFamily(NewmarkLinearPath):
             raise IntegrationError(f"step matrix cannot be factored: {exc}") from None
         if not np.all(np.isfinite(self.lu[0])) or np.min(np.abs(np.diag(self.lu[0]))) == 0.0:
             raise IntegrationError("step matrix is singular: check the constraints and the mass matrix")
+        self._newton = None
+        if not self.model.is_linear:
+            forces = LocalForces.of(self.model.nonlinear_forces)
+            self._newton = ReducedNewton(self, forces) if forces is not None else None
 
     def _rhs(self, s: np.ndarray, r0: np.ndarray, r1: np.ndarray, f_nl0, f_nl1) -> tuple[np.ndarray, tuple]:
         """Right-hand side of the step system for (columns of) states s."""
@@ -248,8 +255,11 @@ class NewmarkFamily(NewmarkLinearPath):
         """Advance one step h. Returns (success, message)."""
         if self.status != "running":
             raise RuntimeError(f"{type(self).__name__}.step() called after the integration {self.status}")
+        return self._advance(self._r(self.t + self.h))
+
+    def _advance(self, r1: np.ndarray) -> tuple[bool, str]:
+        """:meth:`step` with the inputs r_{n+1} given (a run reads them from its grid, one vectorized call)."""
         t1 = self.t + self.h
-        r1 = self._r(t1)
         s = self.state
         if self.model.is_linear:
             rhs, pred = self._rhs(s, self.r_now, r1, 0.0, 0.0)
@@ -264,6 +274,21 @@ class NewmarkFamily(NewmarkLinearPath):
         return True, ""
 
     def _newton_step(self, s, t1, r1, tol: float = 1e-10, max_iter: int = 25) -> np.ndarray:
+        """The state at t1 from s by Newton's method on the step system with the nonlinear forces.
+
+        Reduced to the forces' coordinates with the factors of S reused
+        (:mod:`~flexsim.simulate.integrators.newmark_nonlinear`) where every force has ``dofs`` and
+        ``local``; else the full Newton, :meth:`_full_newton_step`. Both stop when the residual is
+        below ``tol`` (relative to the iterate and to S) or the correction below ``tol`` (relative).
+        """
+        if self._newton is None:
+            return self._full_newton_step(s, t1, r1, tol, max_iter)
+        x, pred, iterations = self._newton.step(s, self.t, t1, self.r_now, r1, tol, max_iter)
+        self.stats["newton_iterations"] += iterations
+        return self._finish(x, pred)
+
+    def _full_newton_step(self, s, t1, r1, tol: float = 1e-10, max_iter: int = 25) -> np.ndarray:
+        """Newton on the whole step system: S minus the forces' Jacobians, solved densely at every iteration."""
         n2, m, n1 = self.sizes
         h, be, ga, al = self.h, self.beta, self.gamma, self.alpha
         q, v, *_ = self._unpack(s)
@@ -326,7 +351,7 @@ class NewmarkFamily(NewmarkLinearPath):
         if self.model.is_linear:
             self._run_linear(n_steps, R, output_every, states, progress, project)
         else:
-            self._run_general(n_steps, output_every, states, progress)
+            self._run_general(n_steps, output_every, states, progress, R)
         ok = self.status != "failed"
         if ok:
             self.status = "finished"
@@ -354,12 +379,12 @@ class NewmarkFamily(NewmarkLinearPath):
         i = np.cumsum([0, n2, n2, n2, m, n1, n1])
         return [slice(i[k], i[k + 1]) for k in range(6)]
 
-    def _run_general(self, n_steps, every, states, progress) -> None:
+    def _run_general(self, n_steps, every, states, progress, R) -> None:
         states[0] = self.state
         row = 1
         last = _time.perf_counter()
         for k in range(1, n_steps + 1):
-            ok, msg = self.step()
+            ok, msg = self._advance(R[k])
             if not ok:
                 self.message = msg
                 raise IntegrationError(msg)
