@@ -122,6 +122,8 @@ class NewmarkFamily(NewmarkLinearPath):
         self.sizes = (n2, m, n1)
         self.m_pos = model.m_pos
         q, v, z = initial_coordinates(n2, n1, q0, v0, z0)
+        #: the nonlinear forces on their coordinates, None when one is a plain callable (the full Newton)
+        self._local = None if model.is_linear else LocalForces.of(model.nonlinear_forces)
         self.r_now = self._r(self.t)
         a, mu, zdot = self._consistent_acceleration(self.t, q, v, z, self.r_now)
         self.state = self._pack(q, v, a, mu, z, zdot)
@@ -162,7 +164,12 @@ class NewmarkFamily(NewmarkLinearPath):
         b = self.blocks
         n2, m, n1 = self.sizes
         mp = self.m_pos
-        f_nl = self._nonlinear(t, q, v)[0] if self.model.nonlinear_forces else 0.0
+        if self._local is not None:  # on their coordinates: a force built on the plant serves a closed loop too
+            D = self._local.dofs
+            f_nl = np.zeros(n2)
+            f_nl[D] = self._local(t, q[D], v[D])[0]
+        else:
+            f_nl = self._nonlinear(t, q, v)[0] if self.model.nonlinear_forces else 0.0
         rhs1 = b.B @ r - b.C @ v - b.K @ q + b.F_z @ z + f_nl
         A = np.block([[b.M, -b.F_mu], [b.G, np.zeros((mp, m))], [b.H_a, b.H_mu]])
         rhs = np.concatenate([rhs1, np.zeros(mp), b.H_r @ r - b.H_q @ q - b.H_z @ z])
@@ -204,10 +211,7 @@ class NewmarkFamily(NewmarkLinearPath):
             raise IntegrationError(f"step matrix cannot be factored: {exc}") from None
         if not np.all(np.isfinite(self.lu[0])) or np.min(np.abs(np.diag(self.lu[0]))) == 0.0:
             raise IntegrationError("step matrix is singular: check the constraints and the mass matrix")
-        self._newton = None
-        if not self.model.is_linear:
-            forces = LocalForces.of(self.model.nonlinear_forces)
-            self._newton = ReducedNewton(self, forces) if forces is not None else None
+        self._newton = ReducedNewton(self, self._local) if self._local is not None else None
 
     def _rhs(self, s: np.ndarray, r0: np.ndarray, r1: np.ndarray, f_nl0, f_nl1) -> tuple[np.ndarray, tuple]:
         """Right-hand side of the step system for (columns of) states s."""

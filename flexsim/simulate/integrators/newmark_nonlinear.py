@@ -117,8 +117,11 @@ class LocalForces:
         #: the coordinates D, shape (d,)
         self.dofs = np.array(dofs, dtype=int)
         where = {d: i for i, d in enumerate(dofs)}
-        #: each force with the positions of its dofs in D
-        self.parts = [(force, np.array([where[int(d)] for d in force.dofs], dtype=int)) for force in forces]
+        #: each force with the positions of its dofs in D (and their block of D x D)
+        self.parts = []
+        for force in forces:
+            idx = np.array([where[int(d)] for d in force.dofs], dtype=int)
+            self.parts.append((force, idx, np.ix_(idx, idx)))
         self.single = len(self.parts) == 1 and self.parts[0][1].tolist() == list(range(len(dofs)))
 
     @classmethod
@@ -138,13 +141,13 @@ class LocalForces:
         f = np.zeros(d)
         dq = np.zeros((d, d))
         dv = np.zeros((d, d))
-        for force, idx in self.parts:
+        for force, idx, block in self.parts:
             fi, dqi, dvi = force.local(t, q_d[idx], v_d[idx])
             f[idx] += np.asarray(fi, dtype=float).reshape(idx.size)
             if dqi is not None:
-                dq[np.ix_(idx, idx)] += np.atleast_2d(dqi)
+                dq[block] += np.asarray(dqi, dtype=float).reshape(idx.size, idx.size)
             if dvi is not None:
-                dv[np.ix_(idx, idx)] += np.atleast_2d(dvi)
+                dv[block] += np.asarray(dvi, dtype=float).reshape(idx.size, idx.size)
         return f, dq, dv
 
 
