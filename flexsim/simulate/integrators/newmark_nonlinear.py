@@ -169,7 +169,7 @@ class ReducedNewton:
 
     def __init__(self, stepper, forces: LocalForces) -> None:
         self.forces = forces
-        n2, m, n1 = stepper.sizes
+        n2, _, n1 = stepper.sizes
         self.n2 = n2
         h, be, ga = stepper.h, stepper.beta, stepper.gamma
         self.w = 1.0 + stepper.alpha
