@@ -13,8 +13,9 @@ run is a child process of this script with PYTHONPATH set to its tree, started f
 interleaved mesh by mesh (before, after, after with the dense LU of S) so that they share the load; each figure is
 the best of ``REPEAT`` runs of ``runner.execute`` (one for "before" above 64 elements). BLAS on one thread (set
 before numpy loads). Printed: wall time, Newton iterations and the path, the largest difference of the after's
-channels from the before's (relative to each channel's peak), the fitted exponent of the time in the elements, and
-the machine load (``uptime``) before and after.
+channels from the before's (relative to each channel's peak) beside that of the after's two factorizations of the
+same step matrix (band and dense LU: the round-off of the run), the fitted exponent of the time in the elements,
+and the machine load (``uptime``) before and after.
 
 ``--two-link``: where the Newton time of the nonlinear two-link arm goes (:mod:`flexsim.simulate.integrators.nonlinear`,
 the 4 s slew replay of ``benchmarks/two_link_nonlinear.py`` at its defaults, compiled): CPU time of the run, of its
@@ -96,10 +97,10 @@ def measure(tree: Path, scenario_path: Path, elements: int, t_end: float, repeat
     return row
 
 
-def difference(a: Path, b: Path) -> float:
-    """Largest difference of the channels of two runs, relative to each channel's peak."""
+def difference(a: Path, b: Path) -> tuple[float, str]:
+    """Largest difference of the channels of two runs, relative to each channel's peak, and its channel."""
     x, y = np.load(a), np.load(b)
-    return max(float(np.abs(x[k] - y[k]).max() / max(np.abs(y[k]).max(), 1e-300)) for k in y.files)
+    return max((float(np.abs(x[k] - y[k]).max() / max(np.abs(y[k]).max(), 1e-300)), k) for k in y.files)
 
 
 def per_call(fn, repeat: int = 2000) -> float:
@@ -208,7 +209,7 @@ def main(argv=None) -> None:
     print(f"hub Coulomb friction (T_c = 0.02 N m), open loop, Newmark dt = 2.5e-4 s, {t_end:g} s "
           f"({round(t_end / 2.5e-4)} steps); before = {args.before}, after = {REPO}")
     print(f"{'elements':>8} {'n2':>5} | {'before [s]':>10} {'after [s]':>9} {'ratio':>6} {'dense LU [s]':>12} | "
-          f"{'Newton before':>13} {'after':>6} | {'max diff':>8} | after's path")
+          f"{'Newton before':>13} {'after':>6} | {'after - before':>28} | {'banded - dense':>14} | after's path")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -218,11 +219,13 @@ def main(argv=None) -> None:
             before = measure(args.before, path, n, t_end, 1 if n > 64 else REPEAT, saves["before"])
             after = measure(REPO, path, n, t_end, REPEAT, saves["after"])
             dense = measure(REPO, path, n, t_end, REPEAT, saves["dense"], dense=True)
-            diff = difference(saves["after"], saves["before"])
+            diff, channel = difference(saves["after"], saves["before"])
+            yardstick = difference(saves["after"], saves["dense"])[0]  # round-off: two LUs of one S
             rows.append((n, before["wall"], after["wall"], dense["wall"]))
             print(f"{n:8d} {after['n2']:5d} | {before['wall']:10.3f} {after['wall']:9.3f} "
                   f"{before['wall'] / after['wall']:6.1f} {dense['wall']:12.3f} | {before['newton']:13d} "
-                  f"{after['newton']:6d} | {diff:8.1e} | {after['path']}", flush=True)
+                  f"{after['newton']:6d} | {diff:8.1e} ({channel:>17s}) | {yardstick:14.1e} | {after['path']}",
+                  flush=True)
     n = np.array([r[0] for r in rows], dtype=float)
     for label, col in (("before", 1), ("after", 2), ("after, dense LU", 3)):
         slope = np.polyfit(np.log(n), np.log([r[col] for r in rows]), 1)[0]
