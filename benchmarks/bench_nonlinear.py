@@ -2,6 +2,7 @@
 
 Run: .venv/bin/python benchmarks/bench_nonlinear.py --before PATH [--quick] [--t-end 0.6]
      .venv/bin/python benchmarks/bench_nonlinear.py --two-link
+     .venv/bin/python benchmarks/bench_nonlinear.py --solves
 
 The run: Liu's constrained arm (models/liu2016.toml) with hub Coulomb friction T_c = 0.02 N m (v_s = 1e-4 rad/s),
 the open-loop scenario (scenarios/liu2016_open_loop.toml: raised-cosine torque ramp to 0.9 N m in 0.5 s, Newmark,
@@ -16,6 +17,10 @@ before numpy loads). Printed: wall time, Newton iterations and the path, the lar
 channels from the before's (relative to each channel's peak) beside that of the after's two factorizations of the
 same step matrix (band and dense LU: the round-off of the run), the fitted exponent of the time in the elements,
 and the machine load (``uptime``) before and after.
+
+``--solves``: per call, the solve with the step matrix's band LU (:class:`~flexsim.simulate.integrators.
+newmark_nonlinear.BandedLU`) and with its dense LU, and the right-hand-side product sparse and dense, at 8-256
+elements: the figures behind ``BAND_SHARE`` and ``DENSE_OPERATOR_SIZE``.
 
 ``--two-link``: where the Newton time of the nonlinear two-link arm goes (:mod:`flexsim.simulate.integrators.nonlinear`,
 the 4 s slew replay of ``benchmarks/two_link_nonlinear.py`` at its defaults, compiled): CPU time of the run, of its
@@ -114,6 +119,39 @@ def per_call(fn, repeat: int = 2000) -> float:
     return best
 
 
+def solves() -> None:
+    """Per-call times of the step's solve and right-hand side, band/dense and sparse/dense (``--solves``)."""
+    import scipy.linalg as la
+    import scipy.sparse as sp
+
+    from flexsim.files import scenario
+    from flexsim.simulate import runner
+    from flexsim.simulate.integrators import Newmark
+    from flexsim.simulate.integrators.newmark_nonlinear import BandedLU
+
+    print("load: " + os.popen("uptime").read().strip())
+    print(f"{'elements':>8} {'n':>5} {'kl, ku':>7} | {'band LU [us]':>12} {'dense LU [us]':>13} | "
+          f"{'rhs sparse [us]':>15} {'rhs dense [us]':>14} {'entries':>8}")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = write_inputs(Path(tmp))
+        for elements in (8, 16, 32, 48, 64, 128, 256):
+            rs = runner.resolve(scenario.load(path, {"mesh.elements": elements, "outputs.fields": False,
+                                                     "solver.t_end": 0.01}))
+            stepper = Newmark(rs.model, rs.dt, lambda t: np.zeros((np.size(t), 1)))
+            S = stepper.S
+            b = np.random.default_rng(0).normal(size=S.shape[0])
+            band, dense = BandedLU(S), stepper.lu
+            op = stepper._newton.rhs_op
+            op_sparse = sp.csr_array(op)
+            op_dense = op_sparse.toarray()
+            u = np.random.default_rng(1).normal(size=op_dense.shape[1])
+            print(f"{elements:8d} {S.shape[0]:5d} {band.kl:3d}, {band.ku:d} | "
+                  f"{1e6 * per_call(lambda: band.solve(b)):12.1f} "
+                  f"{1e6 * per_call(lambda: la.lu_solve(dense, b, check_finite=False)):13.1f} | "
+                  f"{1e6 * per_call(lambda: op_sparse @ u):15.1f} {1e6 * per_call(lambda: op_dense @ u):14.1f} "
+                  f"{op_dense.size:8d}", flush=True)
+
+
 def two_link() -> None:
     """The Newton time of the nonlinear two-link arm (module docstring, ``--two-link``)."""
     import scipy.linalg as la
@@ -187,6 +225,7 @@ def main(argv=None) -> None:
     parser.add_argument("--before", type=Path, help="the tree of the code before (a checkout of main's commit)")
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--two-link", action="store_true", help="where the two-link arm's Newton time goes")
+    parser.add_argument("--solves", action="store_true", help="per-call times of the step's solves and products")
     parser.add_argument("--t-end", type=float, default=None)
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--dense", action="store_true", help=argparse.SUPPRESS)
@@ -200,6 +239,9 @@ def main(argv=None) -> None:
         return
     if args.two_link:
         two_link()
+        return
+    if args.solves:
+        solves()
         return
     if args.before is None:
         parser.error("--before PATH is required (e.g. git worktree add ../before <main's commit>)")

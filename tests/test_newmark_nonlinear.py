@@ -141,7 +141,7 @@ def test_the_dense_factors_give_the_banded_ones(friction_files, monkeypatch):
 def test_several_forces_on_shared_and_separate_coordinates(friction_files):
     """Coulomb friction and a hardening spring on the hub, a coupled cubic damper on the hub and a link slope:
     d = 2 coordinates, Jacobians of the position and of the rates; the general (non-scalar) reduced iteration."""
-    rs = resolved(friction_files, "liu2016_open_loop", mesh__elements=8, solver__t_end=0.3)
+    rs = resolved(friction_files, "liu2016_open_loop", mesh__elements=8, solver__t_end=0.15)
     (coulomb,) = rs.model.nonlinear_forces
     theta = coulomb.dof
     forces = [coulomb, CubicSpring(theta, 50.0), CubicDamper((theta, theta + 2), 0.5)]

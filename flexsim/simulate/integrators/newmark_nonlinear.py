@@ -6,7 +6,7 @@ The step of :class:`~flexsim.simulate.integrators.newmark.NewmarkFamily` with no
 
 for x = (a_{n+1}, mu_{n+1}, z'_{n+1}), where S is the constant step matrix, b the right-hand side of the
 linear part (a linear map of the state and inputs), f_D the forces on the d coordinates D they act on and read
-(``dofs``, :doc:`effects`) and E the n x d selection of those rows of a_{n+1}. Newton's method on it, with
+(``dofs``, docs/effects.md) and E the n x d selection of those rows of a_{n+1}. Newton's method on it, with
 the forces' Jacobian W = w (β h² ∂f/∂q + γ h ∂f/∂v) on D x D, changes S by the rank-d term −E W Eᵀ only.
 With Z = S⁻¹E (d solves, once per factorization) and C = EᵀZ (d x d) every Newton iterate stays
 x = x_lin + Z c, x_lin = S⁻¹b, and the iteration is the d-dimensional one
@@ -17,14 +17,15 @@ because S x − b − w E f_D = E F(c) and (S − E W Eᵀ) Z = E (I − W C) (t
 Golub & Van Loan, *Matrix Computations*, 4th ed., 2013, sec. 2.1.4). It is the full Newton of the
 (n x n) step system, iterate for iterate, to round-off: the same residual E F(c) and the same correction
 Z Δc, so the same stopping tests and iteration counts. A step costs one product with the right-hand-side
-operator and one solve with the factors of S, both O(nnz) with S sparse, plus O(n d) per iteration;
-before, each iteration copied S and solved it densely, O(n³).
+operator and one solve with the factors of S, both O(n) with S banded, plus O(n d) per iteration (one force
+of one rate with ``rate_force``: floats); before, each iteration copied S and solved it densely, O(n³).
 
 S of a finite-element arm is banded once renumbered (banded blocks M, C, K, a few constraint rows and
 columns): it is factored by LAPACK's band LU after the reverse Cuthill-McKee order (:class:`BandedLU`) when
-its band is narrow (:data:`BAND_SHARE`), else the dense LU of the integrator serves. The right-hand-side
-operator and the predictor are :meth:`NewmarkFamily._rhs` applied once to the identity columns as a sparse
-array (the one formula of the step; dense blocks times a sparse identity keep their zeros), O(n²) once.
+its band storage is no larger than S (:data:`BAND_SHARE`), else the dense LU of the integrator serves. The
+right-hand-side operator and the predictor are :meth:`NewmarkFamily._rhs` applied once to the identity
+columns as a sparse array (the one formula of the step; dense blocks times a sparse identity keep their
+zeros), O(n²) once.
 
 A force without ``dofs`` and ``local`` (a plain callable f(t, q, v) on all coordinates) is stepped by the
 full Newton, a dense solve per iteration (:meth:`NewmarkFamily._full_newton_step`).
@@ -41,13 +42,16 @@ from scipy.sparse.csgraph import reverse_cuthill_mckee
 from flexsim.errors import IntegrationError
 
 #: largest share of the band of the step matrix (2 kl + ku + 1 rows of LAPACK's band storage, after the reverse
-#: Cuthill-McKee order) in its size n for which it is factored as a banded matrix; wider: dense LU. The band LU
-#: solves in O(n (2 kl + ku)), the dense one in O(n²): the constrained arm has kl = ku = 3 at every mesh
-#: (n = 34 at 16 elements: 6.5 µs against 15 µs per solve; n = 514 at 256: 30 µs against 70 µs, one run)
-BAND_SHARE = 0.5
-#: entries of the dense right-hand-side operator below which it is kept dense (a scipy.sparse product costs
-#: ~8 µs at any size, the dense one 2 µs at 16 elements, 7 µs at 48, 27 µs at 128: one run)
-DENSE_OPERATOR_SIZE = 20_000
+#: Cuthill-McKee order) in its size n for which it is factored as a banded matrix (the storage no larger than the
+#: dense matrix); wider: dense LU. The band LU solves in O(n (2 kl + ku)), the dense one in O(n²). The constrained
+#: arm has kl = ku = 3 at every mesh, and its band solve was the faster at every mesh measured (8 elements: 5.9 µs
+#: against 13.3 µs, 256: 29 µs against 77 µs; ``benchmarks/bench_nonlinear.py --solves``, load 1.2); the
+#: force-regulation loop's compensator couples densely (2 kl + ku + 1 > n): dense LU
+BAND_SHARE = 1.0
+#: entries of the dense right-hand-side operator below which it is kept dense: a scipy.sparse product costs
+#: 5-10 µs at any size, the dense one 4.6 µs at 48 elements (28 812 entries), 8.0 µs at 64 (50 700) against
+#: 6.3 µs sparse (``benchmarks/bench_nonlinear.py --solves``, load 1.2)
+DENSE_OPERATOR_SIZE = 40_000
 
 
 def band_order(S: np.ndarray) -> tuple[np.ndarray, int, int]:
@@ -109,7 +113,7 @@ class LocalForces:
     ----------
     forces
         Each with ``dofs`` (indices into q) and ``local(t, q_d, v_d) -> (f_d, df_d/dq_d, df_d/dv_d)``
-        (:doc:`effects`, "Nonlinear forces").
+        (docs/effects.md, "Nonlinear forces").
     """
 
     def __init__(self, forces) -> None:
