@@ -17,7 +17,10 @@ it is formed once (one LU factorization) and stepped mode by mode or in
 blocks of steps, O(n) or O(n²/L) per step and no Python loop per step
 (:mod:`flexsim.simulate.integrators.newmark_linear`).
 Nonlinear forces are handled by Newton iterations on the same matrix plus
-their Jacobians.
+their Jacobians: the iteration on the few coordinates the forces act on, with
+the step matrix factored once (band LU) and its low-rank change by Woodbury's
+identity, the full Newton to round-off
+(:mod:`flexsim.simulate.integrators.newmark_nonlinear`).
 
 References
 ----------
