@@ -19,9 +19,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 #: The reduced and the full Newton are the same iteration; they differ by round-off alone, which the undamped
 #: high modes of average acceleration carry along: over these runs two factorizations of the same step matrix
-#: (band and dense LU, one reduced iteration) differ by up to 1e-10 of the contact force's peak (0.6 s at
-#: 32 elements; 3e-9 over 2 s at 64). 1e-8 bounds that; a wrong Jacobian, right-hand side or stopping test shows
-#: in the Newton counts, which must be equal, or at the Newton tolerance of the state.
+#: (band and dense LU, one reduced iteration) differ by up to 2e-10 of the contact force's peak (0.6 s at
+#: 32 elements; 2e-9 over 2 s at 64: benchmarks/bench_nonlinear.py, docs/nonlinear_newton.md). 1e-8 bounds that
+#: with a margin of 50. A wrong Jacobian or stopping test shows in the Newton counts, which must be equal; a wrong
+#: right-hand side in the states.
 RTOL = 1e-8
 
 
