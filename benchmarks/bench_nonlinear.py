@@ -20,7 +20,7 @@ and the machine load (``uptime``) before and after.
 
 ``--solves``: per call, the solve with the step matrix's band LU (:class:`~flexsim.simulate.integrators.
 newmark_nonlinear.BandedLU`) and with its dense LU, and the right-hand-side product sparse and dense, at 8-256
-elements: the figures behind ``BAND_SHARE`` and ``DENSE_OPERATOR_SIZE``.
+elements: the figures behind ``BAND_SHARE`` and ``DENSE_OPERATOR_SIZE``; and the condition number of S.
 
 ``--two-link``: where the Newton time of the nonlinear two-link arm goes (:mod:`flexsim.simulate.integrators.nonlinear`,
 the 4 s slew replay of ``benchmarks/two_link_nonlinear.py`` at its defaults, compiled): CPU time of the run, of its
@@ -131,7 +131,7 @@ def solves() -> None:
 
     print("load: " + os.popen("uptime").read().strip())
     print(f"{'elements':>8} {'n':>5} {'kl, ku':>7} | {'band LU [us]':>12} {'dense LU [us]':>13} | "
-          f"{'rhs sparse [us]':>15} {'rhs dense [us]':>14} {'entries':>8}")
+          f"{'rhs sparse [us]':>15} {'rhs dense [us]':>14} {'entries':>8} | cond(S)")
     with tempfile.TemporaryDirectory() as tmp:
         path = write_inputs(Path(tmp))
         for elements in (8, 16, 32, 48, 64, 128, 256):
@@ -149,7 +149,7 @@ def solves() -> None:
                   f"{1e6 * per_call(lambda: band.solve(b)):12.1f} "
                   f"{1e6 * per_call(lambda: la.lu_solve(dense, b, check_finite=False)):13.1f} | "
                   f"{1e6 * per_call(lambda: op_sparse @ u):15.1f} {1e6 * per_call(lambda: op_dense @ u):14.1f} "
-                  f"{op_dense.size:8d}", flush=True)
+                  f"{op_dense.size:8d} | {np.linalg.cond(S):.1e}", flush=True)
 
 
 def two_link() -> None:
