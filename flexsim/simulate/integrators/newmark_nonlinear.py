@@ -135,7 +135,7 @@ class LocalForces:
             return None
         return cls(forces)
 
-    def __call__(self, t: float, q_d: np.ndarray, v_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, t: float, q_d: np.ndarray, v_d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(f on D, shape (d,); the Jacobians (df/dq, df/dv) on D x D, each shape (d, d))."""
         d = self.dofs.size
         if self.single:
