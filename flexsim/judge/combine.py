@@ -14,7 +14,9 @@ search adds effects one at a time (``flexsim.judge.diagnose``, step 7):
    :data:`JOINT_NFEV` evaluations, the others are stopped there) and judged on
    the held-out segment with the parameter penalty (×1.05 per parameter
    beyond the first, ``flexsim.judge.fit.PARAMETER_PENALTY``). The trial with
-   the lowest score joins the set when it lowers the set's score.
+   the lowest score joins the set when it lowers the set's score. When none
+   of them does, the next :data:`TRY` by screening cost are fitted, and so on,
+   while they screen below the set itself.
 2. **Identifiability.** A trial whose parameters correlate with a member's at
    |ρ| >= :data:`CORRELATED` in the joint fit, and that leaves more than
    :data:`SEPARATED` (half) of the set's held-out excess error, is not chosen:
@@ -76,7 +78,10 @@ CORRELATED = 0.99
 SEPARATED = 0.5
 #: least-squares evaluations of a joint fit (warm-started)
 JOINT_NFEV = 10
-#: swaps taken after one forward step at most
+#: the profiled scan of a screening fit takes every SCAN_STRIDE-th point of the log grid first (4 per decade),
+#: then walks to the neighbouring minimum (:meth:`flexsim.judge.fit.Objective.scan`)
+SCAN_STRIDE = 4
+#: swaps taken in a row at most
 MAX_SWAPS = 2
 
 Progress = Callable[[str], None]
@@ -208,7 +213,7 @@ def screen_set(job, problem, model0, members, tables) -> tuple[float, list[dict]
     try:
         obj = Objective(problem, comb, model0, start=comb.join(tables))
         new = range(len(obj.names) - len(members[-1].effect.parameters), len(obj.names))
-        start = obj.scan(stops[0], indices=new, profiled=range(new.start))[0]
+        start = obj.scan(stops[0], indices=new, profiled=range(new.start), stride=SCAN_STRIDE)[0]
         if np.sum(obj.fun(obj.theta0, stops[0]) ** 2) <= np.sum(obj.fun(start, stops[0]) ** 2):
             start = obj.theta0
         values, _, _, _ = fit_parameters(problem, comb, model0, stops, starts=[start], max_nfev=SCREEN_NFEV)
@@ -304,6 +309,46 @@ def separating_band(info: dict, a: int, b: int, fs: float, n_outputs: int) -> tu
         if ratio > best:
             best, band = ratio, (float(lo), float(hi))
     return band
+
+
+def _segment_cost(job: Job, problem: Problem, current: dict) -> float:
+    """The cost sum(r²)/2 of the set ``current`` on the screening fits' last window (as :func:`screen_set`)."""
+    comb = Combination(tuple(current["members"]))
+    try:
+        r = problem.residual(comb, comb.join(current["tables"]), job.stops[:2][-1])
+    except (FitFailure, PluginError, FlexsimError, np.linalg.LinAlgError):
+        return math.inf
+    return 0.5 * float(np.sum(r**2))
+
+
+def _forward_choice(job: Job, run: Mapper, current: dict, chunk: list, fs: float, say: Progress, notes: list,
+                    refused: set) -> dict | None:
+    """Fit the trials ``chunk`` ((screen cost, single fit, start tables) each) side by side and return the one
+    that joins the set (module docstring, steps 1 and 2), or None."""
+    trials = []
+    for (_, f, _), t in zip(chunk, _trials(run, [(current["members"] + [f.candidate], tables)
+                                                 for _, f, tables in chunk], say)):
+        if t is not None:
+            say(f"  + {f.candidate.label}: held-out {t['score']:.3g} x noise")
+            trials.append(t)
+    trials.sort(key=lambda t: t["score"])
+    for t in trials:
+        if t["score"] >= current["score"]:
+            return None
+        new = len(t["members"]) - 1
+        note = _not_separated(job, t, new, current, fs)
+        if note is not None:
+            notes.append(note)
+            say("  " + note)
+            refused.add(t["members"][new].key)
+            continue
+        rho, other = _max_correlation(t["info"], new)
+        a, b = t["members"][new].label, t["members"][other].label if other >= 0 else ""
+        if rho >= CORRELATED:
+            notes.append(f"{a} and {b} are correlated in the joint fit ({rho:.3f}), but the held-out error "
+                         f"separates them ({current['score']:.3g} -> {t['score']:.3g} x noise with both)")
+        return t
+    return None
 
 
 def _backward(job: Job, run: Mapper, current: dict, say: Progress, steps: list) -> dict:
@@ -404,11 +449,13 @@ def _not_separated(job: Job, t: dict, new: int, current: dict, fs: float) -> str
 
 
 def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say: Progress,
-           run: Mapper | None = None) -> Selection:
+           run: Mapper | None = None, grow: Callable[[list, list], None] | None = None) -> Selection:
     """Forward selection with backward checks (module docstring), starting from the best single fit ``fits[0]``.
 
     ``run`` runs the screening fits and the trials of a step side by side (default: one after the other,
-    in this process); the result does not depend on it.
+    in this process); the result does not depend on it. ``grow(members, tables)``, when given, is called
+    before each forward step with the set it grows (diagnose: a two-link record's fit correction is
+    evaluated there).
     """
     run = run or in_process(job, problem, model0)
     singles = [f for f in fits if not f.failure]
@@ -429,36 +476,26 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
             break
         say(f"step {len(current['members']) + 1}: screening {len(trying)} candidates with "
             f"{' + '.join(m.label for m in current['members'])} (held-out {current['score']:.3g} x noise)")
+        if grow is not None:
+            grow(list(current["members"]), [dict(x) for x in current["tables"]])
         items = [(current["members"] + [f.candidate], current["tables"] + [dict(f.parameters)]) for f in trying]
         screened = [(cost, f.candidate.label, f, tables)
                     for f, (cost, tables) in zip(trying, run("screen", items))]
         screened.sort(key=lambda x: x[:2])
-        best = [(f, tables) for cost, _, f, tables in screened[:TRY] if math.isfinite(cost)]
-        trials = []
-        for (f, _), t in zip(best, _trials(run, [(current["members"] + [f.candidate], tables) for f, tables in best],
-                                           say)):
-            if t is not None:
-                say(f"  + {f.candidate.label}: held-out {t['score']:.3g} x noise")
-                trials.append(t)
-        trials.sort(key=lambda t: t["score"])
-        chosen = None
-        for t in trials:
-            if t["score"] >= current["score"]:
+        ranked = [(cost, f, tables) for cost, _, f, tables in screened if math.isfinite(cost)]
+        chosen, own = None, None
+        for at in range(0, len(ranked), TRY):
+            chunk = ranked[at:at + TRY]
+            if at:  # none of the best screened lowers the score: the next ones that screen below the set itself
+                if own is None:
+                    own = _segment_cost(job, problem, current)
+                chunk = [c for c in chunk if c[0] < own]
+                if not chunk:
+                    break
+                say(f"  none lowers the held-out score: trying the next {len(chunk)} screened")
+            chosen = _forward_choice(job, run, current, chunk, fs, say, notes, refused)
+            if chosen is not None:
                 break
-            new = len(t["members"]) - 1
-            note = _not_separated(job, t, new, current, fs)
-            if note is not None:
-                notes.append(note)
-                say("  " + note)
-                refused.add(t["members"][new].key)
-                continue
-            rho, other = _max_correlation(t["info"], new)
-            a, b = t["members"][new].label, t["members"][other].label if other >= 0 else ""
-            if rho >= CORRELATED:
-                notes.append(f"{a} and {b} are correlated in the joint fit ({rho:.3f}), but the held-out error "
-                             f"separates them ({current['score']:.3g} -> {t['score']:.3g} x noise with both)")
-            chosen = t
-            break
         if chosen is None:
             # no effect to add: a swap may still lower the score and open a forward step again
             swapped = (_swaps(job, run, current, singles, fs, say, steps, notes) if len(current["members"]) >= 2

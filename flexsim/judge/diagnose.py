@@ -421,7 +421,8 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
                 # the set's next effects are screened again with the winner (large_motion.additions)
                 say(f"screening the candidates for a second effect with {best.candidate.label}")
                 search = [best] + large_motion.additions(problem, [best], every, model0, split + 1, progress=say)
-            selection = select(job, problem, model0, search, say, run=runner)
+            selection = select(job, problem, model0, search, say, run=runner,
+                               grow=runner.correct_at_set if large is not None else None)
             if large is not None and len(selection.fits) > 1:  # the fit mesh's bias (large_motion.polish_set)
                 large_motion.polish_set(job, problem, model0, selection, progress=say)
             verdict = selection.fits[0].candidate.name if selection.removed >= EXPLAINED else "unexplained"
@@ -557,8 +558,6 @@ class _Runner:
 
     def __call__(self, kind: str, items: list) -> list:
         results: dict[int, object] = {}
-        if kind == "screen" and self.job.large_motion is not None:
-            self._correct_at_set(items)
         if self.pool is not None and len(items) > 1:
             try:
                 args = [(self.token, self.job, kind, [(m.name, dict(m.options)) for m in members], payload)
@@ -574,16 +573,12 @@ class _Runner:
                 results[i] = fn(self.job, self.problem, self.model0, list(members), payload)
         return [results[i] for i in range(len(items))]
 
-    def _correct_at_set(self, items: list) -> None:
-        """A two-link record's correction at the set a forward step grows (the members every item shares but
-        its last, at the same values): the step's screening fits then start from it, its trials polish it."""
-        prefix = list(items[0][0])[:-1], list(items[0][1])[:-1]
-        if not prefix[0] or any([m.key for m in members[:-1]] != [m.key for m in prefix[0]]
-                                or list(tables[:-1]) != prefix[1] for members, tables in items):
-            return
+    def correct_at_set(self, members: list, tables: list) -> None:
+        """A two-link record's correction at the set a forward step grows (``flexsim.judge.combine.select``'s
+        ``grow``): the step's screening fits then start from it, its trials polish it."""
         try:
             self.problem.settings.correction = large_motion.correction_at(
-                self.problem, [d for m, t in zip(*prefix) for d in m.declarations(t)])
+                self.problem, [d for m, t in zip(members, tables) for d in m.declarations(t)])
         except FlexsimError as exc:
             self.say(f"  the correction kept ({exc})")
 

@@ -158,7 +158,8 @@ class Objective:
     def jac(self, theta: np.ndarray, stop) -> np.ndarray:
         return self.jac_columns(theta, stop, range(theta.size))
 
-    def scan(self, stop, indices: Sequence[int] | None = None, profiled: Sequence[int] = ()) -> list[np.ndarray]:
+    def scan(self, stop, indices: Sequence[int] | None = None, profiled: Sequence[int] = (),
+             stride: int = 2) -> list[np.ndarray]:
         """Coordinate scans on a log grid (:func:`log_grid`) on the window ``stop``: the start points of the fit.
 
         They find each parameter's global basin; the best point of the last scan and the best one not next
@@ -167,7 +168,7 @@ class Objective:
         Gauss-Newton step on their Jacobian at the start (a linearized profile: the cost is that of the
         residual with its projection on those columns removed), and the start points carry that step:
         two effects that shift the same frequencies lie along a valley that a scan with the other held
-        fixed does not follow.
+        fixed does not follow. ``stride``: the first pass takes every ``stride``-th grid point.
         """
         theta = self.theta0.copy()
         starts = [theta]
@@ -202,7 +203,7 @@ class Objective:
             # every other grid point, then the neighbours of the best one and the points two away from the
             # best: the same two starts as the whole grid when the cost falls monotonically towards one
             # minimum along the grid (half the grid points fewer replays)
-            for j in range(0, grid.size, 2):
+            for j in range(0, grid.size, stride):
                 cost(j)
             cost(grid.size - 1)
             b = int(np.argmin(costs))
