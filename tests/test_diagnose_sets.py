@@ -144,3 +144,22 @@ def test_apply_writes_the_whole_set(tmp_path):
     assert applied.effects[0]["c"] == 1.5e-3 and applied.effects[1]["gain"] == 0.9
     assert applied.effects[1]["channel"] == "contact_force" and applied.name == target.stem
     modelfile.build(applied)
+
+
+def test_sensor_low_pass_that_pulls_the_set_is_named(spec):
+    """A 2 ms low-pass on the hub-angle sensor on top of Kelvin-Voigt damping: the set chosen to follow it
+    spreads the error over the other channels; refitted without the hub angle it matches them (within 1.5
+    noise), so the report names the hub angle as a sensor-only effect (flexsim.judge.sensor_only)."""
+    m = measured_run([{"name": "kelvin_voigt_damping", "c": 1e-3}])
+    channels = dict(m.channels)
+    c = channels["hub_angle"]
+    a = math.exp(-float(m.time[1] - m.time[0]) / 2e-3)
+    filtered = np.empty_like(c.values)
+    filtered[0] = c.values[0]
+    for k in range(1, c.values.size):
+        filtered[k] = a * filtered[k - 1] + (1 - a) * c.values[k]
+    channels["hub_angle"] = Channel("hub_angle", filtered, c.unit, "output", c.noise_std)
+    m = Measurement(time=m.time, channels=channels, arm=m.arm, parameters=m.parameters)
+    d = diagnose(spec, m, names=LINEAR, refine=False, modes=False)
+    assert d.verdict == "unexplained" and d.effects == []
+    assert "sensor-only effect on hub_angle" in d.description, d.description

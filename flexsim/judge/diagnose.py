@@ -84,6 +84,7 @@ from flexsim.judge.fit import (FitFailure, Job, Problem, can_win, channel_ratio,
                                screen_one, stop_one)
 from flexsim.judge.fit import excess as excess_of
 from flexsim.judge.refine import converged_replay
+from flexsim.judge.sensor_only import sensor_only
 from flexsim.judge.residuals import NOISE_MATCH, channel_scales, rms
 from flexsim.judge.verdict import EXPLAINED, LEFT, criteria_text, describe, evidence, leftover
 from flexsim.model.effects import _LOADED_FILES, get_effect, load_user_effects
@@ -459,6 +460,13 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
                 say(f"{label} leaves {', '.join(far)} above {LEFT} x noise: unexplained")
                 verdict = "unexplained"
         winner = selection.fits[0] if verdict not in ("none", "unexplained") else None
+        alone = None
+        if verdict == "unexplained" and final is not None and large is None:
+            far = [c for c in outputs if final.channels[c].error_noise > LEFT]
+            if len(far) > 1:  # one sensor may have pulled the set's fit off the others (flexsim.judge.sensor_only)
+                say("refitting the set without each channel in turn (a sensor-only effect?)")
+                alone = sensor_only(job, model0, [f.candidate for f in selection.fits],
+                                    [dict(f.parameters) for f in selection.fits])
 
         heldout_nominal = dict(zip(outputs, map(float, heldout0)))
         for fit in fits:
@@ -467,7 +475,8 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
             for f in selection.fits:
                 f.evidence = evidence(f, nominal, heldout_nominal, t_split, final)
         description = describe(verdict, best, nominal, heldout_nominal, fits, selection,
-                               leftover(final, selection, nominal) if selection is not None and final is not None else "")
+                               leftover(final, selection, nominal, alone)
+                               if selection is not None and final is not None else "")
     seconds = _time.perf_counter() - wall0
     say(f"verdict: {verdict} ({seconds:.1f} s)")
     if large is not None:

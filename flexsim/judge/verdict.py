@@ -88,15 +88,24 @@ def residual_description(comparison: Comparison) -> str:
     return "; ".join(parts)
 
 
-def leftover(final: Comparison, selection, nominal: Comparison | None = None) -> str:
+def leftover(final: Comparison, selection, nominal: Comparison | None = None, refit=None) -> str:
     """What the chosen set leaves above :data:`LEFT` noise_std: channels, windows, bands, and whether it looks
-    like a sensor-only effect (one channel alone is off while the others match, with the set or already in
+    like a sensor-only effect (one channel alone is off while the others match: with the set, once the set is
+    fitted without that channel (``refit``, a :class:`flexsim.judge.sensor_only.SensorOnly`), or already in
     the nominal model) or a missing dynamic (several channels off together)."""
     far = [c for c in final.channels.values() if c.error_noise > LEFT]
     if not far:
         return ""
     label = " + ".join(f.candidate.label for f in selection.fits)
     text = f"with {label} applied, left: {residual_description(final)}"
+    sensor = "(a filter, offset or nonlinearity of that sensor)"
+    if len(far) > 1 and refit is not None:
+        others = [c for c in refit.errors if c != refit.channel]
+        return text + (f"; fitted without {refit.channel}, {label} matches "
+                       + ", ".join(f"{c} {refit.errors[c]:.3g}" for c in others)
+                       + f" x noise and leaves {refit.channel} at {refit.errors[refit.channel]:.3g}: only "
+                       f"{refit.channel} is off, and it pulled the joint fit off the other channels; it looks like "
+                       f"a sensor-only effect on {refit.channel} {sensor}")
     alone = None
     if len(far) == 1 and len(final.channels) > 1:
         alone = far[0].name
@@ -112,7 +121,7 @@ def leftover(final: Comparison, selection, nominal: Comparison | None = None) ->
         others = [c for c in final.channels if c != alone]
         text += (f"; only {alone} is off while {', '.join(others)} match"
                  f"{'' if len(far) == 1 else ' in the nominal model'}: it looks like a sensor-only effect on "
-                 f"{alone} (a filter, offset or nonlinearity of that sensor)")
+                 f"{alone} {sensor}")
     else:
         text += ("; several channels are off together: it looks like a missing dynamic (a lag or a resonance the "
                  "candidates lack)")
