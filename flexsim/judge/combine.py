@@ -15,8 +15,9 @@ search adds effects one at a time (``flexsim.judge.diagnose``, step 7):
    the held-out segment with the parameter penalty (×1.05 per parameter
    beyond the first, ``flexsim.judge.fit.PARAMETER_PENALTY``). The trial with
    the lowest score joins the set when it lowers the set's score. When none
-   of them does, the next :data:`TRY` by screening cost are fitted, and so on,
-   while they screen below the set itself.
+   of them does and the set leaves a channel of the held-out segment above
+   ``flexsim.judge.verdict.LEFT`` noise, the next :data:`TRY` by screening
+   cost are fitted, and so on, while they screen below the set itself.
 2. **Identifiability.** A trial whose parameters correlate with a member's at
    |ρ| >= :data:`CORRELATED` in the joint fit, and that leaves more than
    :data:`SEPARATED` (half) of the set's held-out excess error, is not chosen:
@@ -65,6 +66,7 @@ import numpy as np
 from flexsim.errors import FlexsimError, PluginError
 from flexsim.judge.candidates import Candidate, CandidateFit
 from flexsim.judge.fit import FitFailure, Job, Problem, Objective, excess, fit_parameters, judge
+from flexsim.judge.verdict import LEFT
 
 #: most effects in a set
 MAX_EFFECTS = 3
@@ -487,6 +489,8 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
         for at in range(0, len(ranked), TRY):
             chunk = ranked[at:at + TRY]
             if at:  # none of the best screened lowers the score: the next ones that screen below the set itself
+                if max(current["heldout"].values()) <= LEFT:
+                    break  # the set already matches the held-out data on every channel
                 if own is None:
                     own = _segment_cost(job, problem, current)
                 chunk = [c for c in chunk if c[0] < own]
