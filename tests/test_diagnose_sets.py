@@ -56,11 +56,12 @@ def _hidden(count: int) -> list[dict]:
     return [{"name": str(k), **DRAWS[str(k)][0]()} for k in kinds]
 
 
-SETS = {"two": _hidden(2), "three": _hidden(3),
-        # a hub inertia 15 % high that a tip rotary inertia mimics alone: the greedy path takes the tip inertia
-        # first and then refuses the hub inertia as correlated with it; the swap step replaces it
-        "mimicked": [{"name": "kelvin_voigt_damping", "c": 1e-3}, {"name": "actuator_lag", "time_constant": 1.5e-3},
-                     {"name": "parameter:hub.inertia", "value": 0.0115}]}
+SETS = {"two": _hidden(2), "three": _hidden(3)}
+
+#: a hub inertia 15 % high that a tip rotary inertia mimics alone: the greedy path takes the tip inertia first and
+#: then refuses the hub inertia as correlated with it; the swap step replaces it
+MIMICKED = [{"name": "kelvin_voigt_damping", "c": 1e-3}, {"name": "actuator_lag", "time_constant": 1.5e-3},
+            {"name": "parameter:hub.inertia", "value": 0.0115}]
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +83,7 @@ def test_hidden_set_found(spec, case):
     assert set(found) == {h["name"] for h in hidden}, f"hidden {hidden}: found {list(found)}; {d.description}"
     assert d.verdict == d.effects[0].candidate.name
     for h in hidden:
-        key = DRAWS[h["name"]][1] if h["name"] in DRAWS else "value"  # parameter:<name> effects
+        key = DRAWS[h["name"]][1]
         fit = found[h["name"]]
         if h["name"] == "sensor_gain":
             assert fit.candidate.options["channel"] == h["channel"]
@@ -92,8 +93,6 @@ def test_hidden_set_found(spec, case):
     # the error falls step by step and the JSON lists the set in the order chosen
     scores = [st.score for st in d.selection.steps]
     assert all(b < a for a, b in zip(scores, scores[1:]))
-    if case == "mimicked":
-        assert "swap tip_rotary_inertia for parameter:hub.inertia" in [st.action for st in d.selection.steps]
     data = d.to_json()
     assert [e["effect"] for e in data["effects"]] == [f.candidate.name for f in d.effects]
     # diagnosing the applied model: nothing is missing
@@ -102,6 +101,8 @@ def test_hidden_set_found(spec, case):
     assert again.verdict == "none", again.description
 
 
+@pytest.mark.slow(reason="12 s on the idle 2-core machine; test_sensor_low_pass_that_pulls_the_set_is_named covers "
+                         "the verdict and the naming in the default suite")
 def test_sensor_low_pass_is_unexplained(spec):
     """A first-order low-pass (time constant 3 ms, 53 Hz) on the contact-force sensor: no candidate describes it."""
     m = measured_run([])
@@ -146,6 +147,23 @@ def test_apply_writes_the_whole_set(tmp_path):
     modelfile.build(applied)
 
 
+def test_a_mimicked_effect_is_swapped_out(spec):
+    """MIMICKED among five candidates (the three hidden, the tip inertia that mimics the hub inertia, and hub
+    friction): the search takes the tip inertia first, swaps it for the hub inertia and ends with the hidden
+    set, each value within 10 %, the applied model within 1.5 x noise."""
+    names = [h["name"] for h in MIMICKED] + ["tip_rotary_inertia", "hub_viscous_friction"]
+    d = diagnose(spec, measured_run(MIMICKED), names=names, refine=False, modes=False)
+    actions = [st.action for st in d.selection.steps]
+    assert actions[0] == "add tip_rotary_inertia", actions  # the trap: the mimic is the best single candidate
+    assert "swap tip_rotary_inertia for parameter:hub.inertia" in actions, actions
+    found = {f.candidate.name: f for f in d.effects}
+    assert set(found) == {h["name"] for h in MIMICKED}, d.description
+    for h in MIMICKED:
+        key = next(k for k in h if k != "name")
+        assert found[h["name"]].parameters[key] == pytest.approx(h[key], rel=0.10)
+    assert max(ch.error_noise for ch in d.final.channels.values()) <= 1.5
+
+
 def test_sensor_low_pass_that_pulls_the_set_is_named(spec):
     """A 2 ms low-pass on the hub-angle sensor on top of Kelvin-Voigt damping: the set chosen to follow it
     spreads the error over the other channels; refitted without the hub angle it matches them (within 1.5
@@ -160,6 +178,8 @@ def test_sensor_low_pass_that_pulls_the_set_is_named(spec):
         filtered[k] = a * filtered[k - 1] + (1 - a) * c.values[k]
     channels["hub_angle"] = Channel("hub_angle", filtered, c.unit, "output", c.noise_std)
     m = Measurement(time=m.time, channels=channels, arm=m.arm, parameters=m.parameters)
-    d = diagnose(spec, m, names=LINEAR, refine=False, modes=False)
+    # the candidates whose joint fit the filter pulls (damping, a lag), a hub friction and the sensor gains
+    names = ["kelvin_voigt_damping", "actuator_lag", "hub_viscous_friction", "sensor_gain"]
+    d = diagnose(spec, m, names=names, refine=False, modes=False)
     assert d.verdict == "unexplained" and d.effects == []
     assert "sensor-only effect on hub_angle" in d.description, d.description

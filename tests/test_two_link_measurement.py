@@ -205,8 +205,9 @@ HIDDEN = {
 }
 
 
-#: the cases of the default suite (about 10 s each on the idle 2-core machine); the others are marked slow
-DEFAULT_HIDDEN = ("gravity", "lag_all")
+#: the case of the default suite (about 12 s on the idle 2-core machine, with the search for a second effect); the
+#: others are marked slow
+DEFAULT_HIDDEN = ("gravity",)
 
 
 @pytest.mark.parametrize("case", [

@@ -159,6 +159,7 @@ def _gravity_and_joint_2_viscous():
 PAIR_CANDIDATES = ["gravity", "joint_viscous_friction"]
 
 
+@pytest.mark.slow(reason="a 0.5 s slew through the two-link search: 13 s on the idle 2-core machine")
 def test_diagnose_finds_gravity_and_viscous_friction_at_joint_2():
     """The default suite's case (10-20 s on the 2-core machine at load 1-5)."""
     from flexsim.judge.diagnose import diagnose

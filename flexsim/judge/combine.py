@@ -17,7 +17,12 @@ search adds effects one at a time (``flexsim.judge.diagnose``, step 7):
    the lowest score joins the set when it lowers the set's score. When none
    of them does and the set leaves a channel of the held-out segment above
    ``flexsim.judge.verdict.LEFT`` noise, the next :data:`TRY` by screening
-   cost are fitted, and so on, while they screen below the set itself.
+   cost are fitted, and so on, while they screen below the set itself by the
+   penalty of their parameters (squared: the cost goes as the score squared). When
+   still none does and two more effects fit in the set, pairs of the
+   :data:`PAIR_FROM` best screened candidates are added at once (screened,
+   the :data:`TRY` best fitted): a lag and an inertia error can each make the
+   fit worse alone and explain the data together.
 2. **Identifiability.** A trial whose parameters correlate with a member's at
    |ρ| >= :data:`CORRELATED` in the joint fit, and that leaves more than
    :data:`SEPARATED` (half) of the set's held-out excess error, is not chosen:
@@ -46,6 +51,15 @@ search adds effects one at a time (``flexsim.judge.diagnose``, step 7):
 5. **Stop** when the held-out excess error Σ_c sqrt((r_c² − 1 − δ)+) of the
    set is zero (the noise explains what is left), when neither a forward trial
    nor a swap lowers the score, or at :data:`MAX_EFFECTS` effects.
+6. **Restarts.** The best single candidate can be one that no true effect
+   follows (a Kelvin-Voigt damping at 11 times any plausible value, taking up
+   a Coulomb friction, a lag and a mass error together), and every set grown
+   from it stays off. When the set grown from it leaves a held-out channel
+   above ``flexsim.judge.verdict.LEFT`` noise, steps 1-5 run again from the
+   next best single candidate of another kind (:data:`RESTARTS` more: each
+   start multiplies the cost of a search that ends ``unexplained``), and the
+   set with the lowest held-out score is kept (a note lists the starts). A
+   start that reaches a set an earlier one reached stops there.
 
 The screening fits, the trials and the backward and swap fits of a step are
 independent: ``select`` hands them to a :data:`Mapper` (diagnose's worker
@@ -65,7 +79,7 @@ import numpy as np
 
 from flexsim.errors import FlexsimError, PluginError
 from flexsim.judge.candidates import Candidate, CandidateFit
-from flexsim.judge.fit import FitFailure, Job, Problem, Objective, excess, fit_parameters, judge
+from flexsim.judge.fit import PARAMETER_PENALTY, FitFailure, Job, Problem, Objective, excess, fit_parameters, judge
 from flexsim.judge.verdict import LEFT
 
 #: most effects in a set
@@ -83,6 +97,10 @@ JOINT_NFEV = 10
 #: the profiled scan of a screening fit takes every SCAN_STRIDE-th point of the log grid first (4 per decade),
 #: then walks to the neighbouring minimum (:meth:`flexsim.judge.fit.Objective.scan`)
 SCAN_STRIDE = 4
+#: searches started again from the next best single fits at most, when the first leaves a channel off
+RESTARTS = 1
+#: the best screened candidates whose pairs are tried when no single one lowers the score
+PAIR_FROM = 4
 #: swaps taken in a row at most
 MAX_SWAPS = 2
 
@@ -353,6 +371,40 @@ def _forward_choice(job: Job, run: Mapper, current: dict, chunk: list, fs: float
     return None
 
 
+def _pair_choice(job: Job, run: Mapper, current: dict, ranked: list, fs: float, say: Progress,
+                 notes: list) -> dict | None:
+    """Two effects added at once (module docstring, step 1): pairs of the :data:`PAIR_FROM` best screened
+    candidates (distinct kinds), screened, the :data:`TRY` best fitted; the best that lowers the score and
+    passes the identifiability rule for both new members, or None."""
+    top = ranked[:PAIR_FROM]
+    items = []
+    for a in range(len(top)):
+        for b in range(a + 1, len(top)):
+            (_, fa, ta), (_, fb, tb) = top[a], top[b]
+            if fa.candidate.name != fb.candidate.name:
+                items.append((current["members"] + [fa.candidate, fb.candidate],
+                              [dict(x) for x in current["tables"]] + [dict(ta[-1]), dict(tb[-1])]))
+    if not items:
+        return None
+    say(f"  no single effect lowers the held-out score: screening {len(items)} pairs of the best screened")
+    screened = run("screen", items)
+    order = sorted((k for k in range(len(items)) if math.isfinite(screened[k][0])), key=lambda k: screened[k][0])
+    trials = [t for t in _trials(run, [(items[k][0], screened[k][1]) for k in order[:TRY]], say) if t is not None]
+    for t in sorted(trials, key=lambda t: t["score"]):
+        say(f"  + {' + '.join(m.label for m in t['members'][-2:])}: held-out {t['score']:.3g} x noise")
+    for t in sorted(trials, key=lambda t: t["score"]):
+        if t["score"] >= current["score"]:
+            return None
+        n = len(t["members"])
+        note = _not_separated(job, t, n - 1, current, fs) or _not_separated(job, t, n - 2, current, fs)
+        if note is not None:
+            notes.append(note)
+            say("  " + note)
+            continue
+        return t
+    return None
+
+
 def _backward(job: Job, run: Mapper, current: dict, say: Progress, steps: list) -> dict:
     """The backward check (module docstring, step 3): drop an earlier member that no longer earns its parameters.
 
@@ -450,19 +502,13 @@ def _not_separated(job: Job, t: dict, new: int, current: dict, fs: float) -> str
     return note
 
 
-def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say: Progress,
-           run: Mapper | None = None, grow: Callable[[list, list], None] | None = None) -> Selection:
-    """Forward selection with backward checks (module docstring), starting from the best single fit ``fits[0]``.
+def _grow_from(job: Job, problem: Problem, run: Mapper, first: CandidateFit, singles: Sequence[CandidateFit],
+               fs: float, say: Progress, grow, seen: set) -> tuple[dict, list, list]:
+    """The set grown from the single fit ``first`` (module docstring, steps 1-5): (set, steps, notes).
 
-    ``run`` runs the screening fits and the trials of a step side by side (default: one after the other,
-    in this process); the result does not depend on it. ``grow(members, tables)``, when given, is called
-    before each forward step with the set it grows (diagnose: a two-link record's fit correction is
-    evaluated there).
-    """
-    run = run or in_process(job, problem, model0)
-    singles = [f for f in fits if not f.failure]
-    first = singles[0]
-    fs = 1.0 / float(np.median(np.diff(job.measurement.time)))
+    ``seen`` holds the sets (frozensets of candidate keys) an earlier start reached: a path that reaches one
+    stops there (it would go on as that one did). The sets this path reaches are added to it."""
+    reached: set = set()
     current = {"members": [first.candidate], "tables": [dict(first.parameters)], "score": first.score,
                "removed": first.removed, "heldout": dict(first.heldout), "full": dict(first.full), "info": {}}
     steps = [Step(f"add {first.candidate.label}", [first.candidate.label], [dict(first.parameters)], first.score,
@@ -470,6 +516,12 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
     notes: list[str] = []
     refused: set[str] = set()
     while len(current["members"]) < MAX_EFFECTS and _excess_left(job, current["heldout"]) > 0:
+        here = frozenset(m.key for m in current["members"])
+        if len(here) > 1 and here in seen:
+            say(f"  {' + '.join(m.label for m in current['members'])} was reached from an earlier start: "
+                "this search goes no further")
+            break
+        reached.add(here)
         kinds = {m.name for m in current["members"]}
         keys = {m.key for m in current["members"]}
         trying = [f for f in singles if f.candidate.name not in kinds and f.candidate.key not in keys
@@ -493,13 +545,23 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
                     break  # the set already matches the held-out data on every channel
                 if own is None:
                     own = _segment_cost(job, problem, current)
-                chunk = [c for c in chunk if c[0] < own]
+                # a trial must lower the cost by the penalty of its parameters (squared: cost ~ score²) to win
+                chunk = [c for c in chunk if c[0] < own / PARAMETER_PENALTY ** (2 * len(c[1].candidate.effect.parameters))]
                 if not chunk:
                     break
                 say(f"  none lowers the held-out score: trying the next {len(chunk)} screened")
             chosen = _forward_choice(job, run, current, chunk, fs, say, notes, refused)
             if chosen is not None:
                 break
+        if chosen is None and len(current["members"]) + 2 <= MAX_EFFECTS and max(current["heldout"].values()) > LEFT:
+            chosen = _pair_choice(job, run, current, ranked, fs, say, notes)
+            if chosen is not None:
+                added = " + ".join(m.label for m in chosen["members"][-2:])
+                steps.append(Step(f"add {added}", [m.label for m in chosen["members"]],
+                                  [dict(x) for x in chosen["tables"]], chosen["score"], chosen["removed"],
+                                  dict(chosen["heldout"]), dict(chosen["full"])))
+                current = _backward(job, run, chosen, say, steps)
+                continue
         if chosen is None:
             # no effect to add: a swap may still lower the score and open a forward step again
             swapped = (_swaps(job, run, current, singles, fs, say, steps, notes) if len(current["members"]) >= 2
@@ -519,6 +581,40 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
             if swapped is not current:
                 refused.clear()
             current = swapped
+    seen |= reached
+    return current, steps, notes
+
+
+def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say: Progress,
+           run: Mapper | None = None, grow: Callable[[list, list], None] | None = None) -> Selection:
+    """Forward selection with backward checks (module docstring), starting from the best single fit ``fits[0]``.
+
+    ``run`` runs the screening fits and the trials of a step side by side (default: one after the other,
+    in this process); the result does not depend on it. ``grow(members, tables)``, when given, is called
+    before each forward step with the set it grows (diagnose: a two-link record's fit correction is
+    evaluated there). When the set grown from the best single fit leaves a held-out channel above
+    ``flexsim.judge.verdict.LEFT`` noise, the search starts again from the next best single fit (of another
+    kind, :data:`RESTARTS` more) and keeps the set with the lowest held-out score.
+    """
+    run = run or in_process(job, problem, model0)
+    singles = [f for f in fits if not f.failure]
+    fs = 1.0 / float(np.median(np.diff(job.measurement.time)))
+    paths, seen = [], set()
+    for start in [singles[0]] + [f for f in singles[1:] if f.candidate.name != singles[0].candidate.name]:
+        if paths:
+            if len(paths) > RESTARTS or max(paths[-1][0]["heldout"].values()) <= LEFT:
+                break
+            if start.candidate.name in {p[3].candidate.name for p in paths}:
+                continue
+            say(f"the set grown from {paths[-1][3].candidate.label} leaves {paths[-1][0]['score']:.3g} x noise "
+                f"held out: starting again from {start.candidate.label} ({start.score:.3g} x noise alone)")
+        paths.append((*_grow_from(job, problem, run, start, singles, fs, say, grow, seen), start))
+    current, steps, notes, first = min(paths, key=lambda p: p[0]["score"])
+    if len(paths) > 1:
+        notes.append("the search started from " + "; from ".join(
+            f"{p[3].candidate.label} (ending at {' + '.join(m.label for m in p[0]['members'])}, "
+            f"{p[0]['score']:.3g} x noise held out)" for p in paths)
+            + f"; the set from {first.candidate.label} is kept")
     if len(current["members"]) == 1 and current["members"][0].key == first.candidate.key:
         return Selection([first], steps, notes, {}, first.score, first.removed, dict(first.heldout), dict(first.full))
     # the set on the whole record: parameters, uncertainties, correlations
