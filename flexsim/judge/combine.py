@@ -236,8 +236,7 @@ def screen_set(job, problem, model0, members, tables) -> tuple[float, list[dict]
         start = obj.scan(stops[0], indices=new, profiled=range(new.start), stride=SCAN_STRIDE)[0]
         if np.sum(obj.fun(obj.theta0, stops[0]) ** 2) <= np.sum(obj.fun(start, stops[0]) ** 2):
             start = obj.theta0
-        values, _, _, _ = fit_parameters(problem, comb, model0, stops, starts=[start], max_nfev=SCREEN_NFEV)
-        r = problem.residual(comb, values, stops[-1])
+        values, _, _, r = fit_parameters(problem, comb, model0, stops, starts=[start], max_nfev=SCREEN_NFEV)
     except (FitFailure, PluginError, FlexsimError, np.linalg.LinAlgError):
         return math.inf, list(tables)
     return 0.5 * float(np.sum(r**2)), comb.split(values)

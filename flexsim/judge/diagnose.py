@@ -465,7 +465,7 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
             far = [c for c in outputs if final.channels[c].error_noise > LEFT]
             if len(far) > 1:  # one sensor may have pulled the set's fit off the others (flexsim.judge.sensor_only)
                 say("refitting the set without each channel in turn (a sensor-only effect?)")
-                alone = sensor_only(job, model0, [f.candidate for f in selection.fits],
+                alone = sensor_only(job, problem, model0, [f.candidate for f in selection.fits],
                                     [dict(f.parameters) for f in selection.fits])
 
         heldout_nominal = dict(zip(outputs, map(float, heldout0)))

@@ -36,24 +36,23 @@ class SensorOnly:
     parameters: list[dict]
 
 
-def sensor_only(job: Job, model0, members, tables) -> SensorOnly | None:
+def sensor_only(job: Job, problem, model0, members, tables) -> SensorOnly | None:
     """The channel whose exclusion lets the set ``members`` (at ``tables``) match every other channel, if any.
 
     Returns None for a record with one output, when no channel qualifies, or when a refit fails. Of several
-    that qualify, the one left furthest off is returned.
+    that qualify, the one left furthest off is returned. ``problem`` is the run's problem (all outputs).
     """
     if len(job.outputs) < 2 or job.large_motion is not None:
         return None
     comb = Combination(tuple(members))
-    whole = job.problem()
     found = None
     for channel in job.outputs:
         others = [c for c in job.outputs if c != channel]
-        problem = replace(job, outputs=others).problem()
+        without = replace(job, outputs=others).problem()
         try:
-            values, _, _, _ = fit_parameters(problem, comb, model0, [None], start=comb.join(tables), scan=False,
+            values, _, _, _ = fit_parameters(without, comb, model0, [None], start=comb.join(tables), scan=False,
                                              max_nfev=JOINT_NFEV)
-            R = whole.residual(comb, values)
+            R = problem.residual(comb, values)
         except (FitFailure, PluginError, FlexsimError, np.linalg.LinAlgError):
             continue
         errors = {c: float(rms(R[:, j])) for j, c in enumerate(job.outputs)}
