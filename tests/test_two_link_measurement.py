@@ -205,9 +205,9 @@ HIDDEN = {
 }
 
 
-#: the case of the default suite (about 12 s on the idle 2-core machine, with the search for a second effect); the
-#: others are marked slow
-DEFAULT_HIDDEN = ("gravity",)
+#: the cases of the default suite: none (each takes 10-16 s on the idle 2-core machine with the search for a second
+#: effect; test_diagnose_names_a_hidden_sensor_gain runs diagnose end to end on a two-link slew in the default suite)
+DEFAULT_HIDDEN = ()
 
 
 @pytest.mark.parametrize("case", [
