@@ -130,6 +130,8 @@ def test_local_processes_equal_in_process(tmp_path):
         np.testing.assert_array_equal(a.results[name], b.results[name])
 
 
+@pytest.mark.slow(reason="starts a dask cluster: 5.5 s on the idle 2-core machine; the process pool's equality test "
+                         "stays in the default suite")
 def test_dask_equals_local(tmp_path):
     pytest.importorskip("distributed", reason="dask.distributed not installed (pip install 'flexsim[dask]')")
     from distributed import LocalCluster  # lazy: dask.distributed is optional; the test is skipped without it
