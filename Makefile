@@ -12,6 +12,7 @@ $(STAMP): pyproject.toml
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
 	$(VENV)/bin/python -m flexsim.simulate.two_link_nonlinear  # compile the numba kernels once: the nonlinear arm
 	$(VENV)/bin/python -m flexsim.simulate.nonlinear_kernel  # and the friction replay
+	$(VENV)/bin/python -c "from flexsim.simulate.integrators.modal import compile_kernel; compile_kernel()"  # and the modal recurrence
 	touch $(STAMP)
 
 venv: $(STAMP)

@@ -45,12 +45,16 @@ from flexsim.simulate.integrators.modal import ModalRecurrence, energy_coordinat
 
 #: |z| below which the φ-functions are summed as series (their recursion cancels)
 _SERIES = 1.0
+#: terms of the series there: the first left out is below 1/30! < 1e-32 of φ_j
+_TERMS = 30
 
 
 def phi_functions(z: np.ndarray, count: int) -> list[np.ndarray]:
     """φ_1(z), ..., φ_count(z) (module docstring), complex, accurate to round-off for every z.
 
-    For |z| < 1 the Taylor series φ_j(z) = Σ_m z^m/(m + j)! (30 terms, remainder < 1e-32).
+    For |z| < 1 the Taylor series φ_count(z) = Σ_m z^m/(m + count)! by Horner's rule (30 terms, remainder
+    < 1e-32), then downward in j by φ_j(z) = 1/j! + z φ_{j+1}(z): a product with |z| < 1 added to a
+    positive constant, so no cancellation (the upward recursion of large z divides by z instead).
     """
     z = np.asarray(z, dtype=complex)
     small = np.abs(z) < _SERIES
@@ -62,12 +66,13 @@ def phi_functions(z: np.ndarray, count: int) -> list[np.ndarray]:
         phis.append((phis[-1] - 1.0 / fact) / zs)
     if np.any(small):
         zz = z[small]
-        for j in range(1, count + 1):
-            total, term = np.zeros_like(zz), np.full_like(zz, 1.0 / math.factorial(j))   # z^m/(m+j)!
-            for m in range(30):
-                total += term
-                term = term * zz / (m + j + 1)
-            phis[j - 1][small] = total
+        series = np.full_like(zz, 1.0 / math.factorial(count + _TERMS - 1))
+        for m in range(_TERMS - 2, -1, -1):   # Σ_m z^m/(m + count)!, innermost term first
+            series = series * zz + 1.0 / math.factorial(m + count)
+        phis[count - 1][small] = series
+        for j in range(count - 1, 0, -1):
+            series = 1.0 / math.factorial(j) + zz * series
+            phis[j - 1][small] = series
     return phis
 
 

@@ -5,8 +5,8 @@ scalar ones, ξ_{k+1} = λ ξ_k + w_k with w_k = V⁻¹ (Q0 r_k + Q1 r_{k+1}). O
 the states at the outputs (every e steps) are formed: over an output interval
 ξ_{k+e} = λ^e ξ_k + Σ_{i<e} λ^(e-1-i) w_{k+i}, the sums of all intervals one
 matrix product of the inputs, and each mode's recurrence from output to output
-a first-order recursive filter run in compiled code (``scipy.signal.lfilter``),
-so no Python loop runs per step or per output. P is real: its
+a first-order recursion run in compiled code (:func:`_filter_modes`, numba),
+so no Python loop runs per step, per output or per mode. P is real: its
 complex eigenvalues come in conjugate pairs with conjugate eigenvectors
 (LAPACK ``dgeev``), and a pair contributes 2 Re(v ξ) to x; only one mode of
 each pair is stepped, so the states stay real and the work is that of the
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as la
-from scipy.signal import lfilter
+from numba import njit
 
 #: largest cond(V) accepted: the closed Liu loop (cond 2.5e6 at 32 elements after balancing) moved its
 #: control input by 7e-7 of its peak against the dense product, the open loop (cond 1e2) by 7e-10 at most
@@ -158,13 +158,9 @@ class ModalRecurrence:
             j1 = min(k, j0 + block)
             Wb = W_interval[j0:j1]
             drive = Wb.real @ rows.T + 1j * (Wb.imag @ rows.T)   # (modes of the block, outputs 1..)
-            xi = np.empty((j1 - j0, n_out), dtype=complex)   # mode-major: each filter streams its own row
-            xi[:, 0] = state[j0:j1]
-            for j in range(j0, j1):
-                if n_out > 1:
-                    y = lfilter([1.0], [1.0, -mu[j]], drive[j - j0], zi=[mu[j] * state[j]])[0]   # ξ at the outputs
-                    xi[j - j0, 1:] = y
-                    state[j] = y[-1]
+            xi = _filter_modes(np.ascontiguousarray(mu[j0:j1]), np.ascontiguousarray(drive),
+                               np.ascontiguousarray(state[j0:j1]))
+            state[j0:j1] = xi[:, -1]
             if not np.all(np.isfinite(state[j0:j1])):
                 raise FloatingPointError(f"non-finite state by step {(n_out - 1) * every}")
             Y += (Vout[:, j0:j1] @ (xi * self.weight[j0:j1, None])).real
@@ -182,6 +178,29 @@ class ModalRecurrence:
         return Y.T, ((state * self.weight) @ self.V.T).real
 
 
+@njit(cache=True)
+def _filter_modes(mu, drive, state):
+    """ξ[j, 0] = state[j], ξ[j, i + 1] = mu[j] ξ[j, i] + drive[j, i]: each mode's recursion over the outputs, mode-major
+    (each row streams through the cache), shape (modes, outputs)."""
+    k, n = drive.shape
+    xi = np.empty((k, n + 1), dtype=np.complex128)
+    for j in range(k):
+        x = state[j]
+        m = mu[j]
+        xi[j, 0] = x
+        for i in range(n):
+            x = m * x + drive[j, i]
+            xi[j, i + 1] = x
+    return xi
+
+
+def compile_kernel() -> None:
+    """Compile (and cache on disk) :func:`_filter_modes` on the argument types :meth:`ModalRecurrence.run` passes;
+    ``make venv`` runs it once."""
+    c = np.complex128
+    _filter_modes(np.zeros(1, c), np.zeros((1, 1), c), np.zeros(1, c))
+
+
 def energy_coordinates(Mr: np.ndarray, Kr: np.ndarray, n1: int) -> tuple[np.ndarray, np.ndarray] | None:
     """(S, S⁻¹) of the energy coordinates (p̃, ṽ, z) = S (p, p', z): p̃ = U_K p, ṽ = U_M p', K = U_Kᵀ U_K.
 
@@ -192,10 +211,14 @@ def energy_coordinates(Mr: np.ndarray, Kr: np.ndarray, n1: int) -> tuple[np.ndar
     """
     if not (_symmetric(Mr) and _symmetric(Kr)):
         return None
+    n = Kr.shape[0]
+    S = np.zeros((2 * n + n1, 2 * n + n1))
     try:
-        S = la.block_diag(la.cholesky(Kr), la.cholesky(Mr), np.eye(n1))
+        S[:n, :n] = la.cholesky(Kr)
+        S[n : 2 * n, n : 2 * n] = la.cholesky(Mr)
     except la.LinAlgError:
         return None
+    S[2 * n :, 2 * n :] = np.eye(n1)
     return S, la.solve_triangular(S, np.eye(S.shape[0]))
 
 
@@ -219,4 +242,5 @@ def balanced(P: np.ndarray) -> np.ndarray:
 
 
 def _symmetric(a: np.ndarray) -> bool:
-    return bool(np.allclose(a, a.T, rtol=0.0, atol=1e-12 * max(np.abs(a).max(), 1e-300)))
+    scale = np.abs(a).max() if a.size else 0.0
+    return bool(np.abs(a - a.T).max(initial=0.0) <= 1e-12 * max(scale, 1e-300))
