@@ -27,6 +27,7 @@ ill-conditioned eigenvectors is stepped with the dense transition matrices of
 
 from __future__ import annotations
 
+import functools
 import math
 import time as _time
 from typing import Sequence
@@ -76,10 +77,14 @@ def phi_functions(z: np.ndarray, count: int) -> list[np.ndarray]:
     return phis
 
 
+@functools.lru_cache(maxsize=None)
 def node_weights(degree: int) -> np.ndarray:
-    """W with u_j = Σ_i W[j, i] r(t_k + c_i h), c_i = i/degree: inverse of the Vandermonde matrix c_i^j."""
+    """W with u_j = Σ_i W[j, i] r(t_k + c_i h), c_i = i/degree: inverse of the Vandermonde matrix c_i^j
+    (a constant of the degree, computed once; read-only)."""
     c = np.linspace(0.0, 1.0, degree + 1)
-    return la.inv(np.vander(c, increasing=True))
+    W = la.inv(np.vander(c, increasing=True))
+    W.setflags(write=False)
+    return W
 
 
 @register_integrator
