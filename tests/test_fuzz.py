@@ -319,14 +319,27 @@ def test_just_outside_the_ranges(capsys, params):
     assert_one_line(*cli(["modes", MODELS / "liu2016.toml", *sets], capsys)[::2], "inertia ratio", "--set")
 
 
-@pytest.mark.parametrize("k", ["0.85", "0.9999", "1.5", "-0.1"])
-def test_exact_poles_outside_their_range(tree, capsys, k):
-    """`flexsim poles` asks the exact solution where it is not computed (k past passivity, k >= 0.999, k < 0): one
-    line naming k, no traceback."""
+def test_poles_with_a_negative_k_is_refused_in_one_line(tree, capsys):
     path = tree / "scenarios" / "liu2016_force_regulation.toml"
-    code, _, err = cli(["poles", path, "--set", f"controller.k={k}", "--set", "solver.elements=4"], capsys)
-    err = "\n".join(line for line in err.splitlines() if ": warning: " not in line)  # k >= 0.73 is not passive
+    code, _, err = cli(["poles", path, "--set", "controller.k=-0.1", "--set", "solver.elements=4"], capsys)
     assert_one_line(code, err, "k")
+
+
+@pytest.mark.parametrize("k", ["0.85", "0.9999", "1.5"])
+def test_exact_poles_outside_their_range(tree, capsys, k):
+    """`flexsim poles` where the exact solution is not computed (k past passivity, k >= 0.999): the FE
+    loop's poles without the exact column, and one line saying why, naming k; no traceback."""
+    path = tree / "scenarios" / "liu2016_force_regulation.toml"
+    code, out, err = cli(["poles", path, "--set", f"controller.k={k}", "--set", "solver.elements=4"], capsys)
+    assert code == 0, err
+    assert "Traceback" not in err and "error" not in err
+    reason = [line for line in out.splitlines() if "no exact column" in line]
+    assert len(reason) == 1 and "k" in reason[0].split("no exact column")[1], out
+    rows = [line for line in out.splitlines() if line.strip()[:1].isdigit()]
+    assert len(rows) >= 4 and all(line.count("j") == 1 for line in rows), out   # FE poles only, no exact beside them
+    code, out, _ = cli(["poles", path, "--set", f"controller.k={k}", "--set", "solver.elements=4", "--json"], capsys)
+    data = json.loads(out)
+    assert code == 0 and data["exact_poles"] is None and "k" in data["exact_unavailable"] and data["poles"]
 
 
 # --------------------------------------------------------------------------- --set values that are not TOML

@@ -31,7 +31,7 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def scope(controller: str, closed: str, exact: bool) -> tuple[str, str]:
+def scope(controller: str, closed: str, exact: bool, unavailable: str = "") -> tuple[str, str]:
     """What the table shows for a scenario: (kind, one-line explanation).
 
     Parameters
@@ -42,6 +42,8 @@ def scope(controller: str, closed: str, exact: bool) -> tuple[str, str]:
         The controller the linear loop was closed with ("" when none was).
     exact
         Whether exact poles (Liu eq. 56) are known.
+    unavailable
+        Why Liu's exact poles cannot be computed for the scenario's values ("" when they can or do not apply).
     """
     if not controller:
         return "open_loop", "open loop (no controller): the plant's poles, its undamped modes at ±jω"
@@ -52,6 +54,8 @@ def scope(controller: str, closed: str, exact: bool) -> tuple[str, str]:
                               "its linearization (flexsim run simulates the loop itself)")
     if exact:
         return "liu", f"closed loop with {controller!r}, beside the exact poles (roots of Liu 2016, eq. 56)"
+    if unavailable:
+        return "closed_loop", f"closed loop with {controller!r}; no exact column: {unavailable}"
     return "closed_loop", f"closed loop with {controller!r} (no exact solution is known for it)"
 
 
@@ -62,7 +66,8 @@ def _complex(pairs) -> np.ndarray:
 def run(args) -> int:
     sc = scenario.load(args.scenario, parse_assignments(args.set))
     data = loop.loop_poles(sc)
-    kind, text = scope(str((sc.controller or {}).get("name", "")), data["controller"], data["exact_poles"] is not None)
+    kind, text = scope(str((sc.controller or {}).get("name", "")), data["controller"], data["exact_poles"] is not None,
+                       data.get("exact_unavailable", ""))
     if args.json:  # the JSON keeps the keys of tests/golden; the scope is said in the text
         print_json(data)
         return 0

@@ -6,6 +6,7 @@ import numpy as np
 
 from flexsim.errors import FlexsimError
 from flexsim.exact import closed_loop_poles
+from flexsim.exact.roots import ExactSolutionError
 from flexsim.files import scenario as scenario_mod
 from flexsim.linear import statespace
 from flexsim.model.arms.constrained_single_link import exact_parameters
@@ -30,6 +31,8 @@ def sort_poles(p: np.ndarray) -> np.ndarray:
 def loop_poles(sc: scenario_mod.Scenario) -> dict:
     """Poles [rad/s] of a scenario's assembled linear loop, with the exact ones where known.
 
+    Where Liu's exact solution exists for the scenario's kind but not for its values (k >= 1), the
+    reason is ``exact_unavailable`` and ``exact_poles`` is None.
     Eigenvalues whose real part is zero to round-off (|Re| <= 1e-9 |p|) are
     reported apart as ``hidden_poles``: with the FE-beam compensator they are
     the plant-compensator modes at the clamped-pinned frequencies, which
@@ -51,7 +54,11 @@ def loop_poles(sc: scenario_mod.Scenario) -> dict:
         out["compensator_modes"] = 2 * int(model.info["compensator_elements"]) - 1
     elif info.get("name") == "passive_pd_modal":
         out["compensator_modes"] = int(info["parameters"].get("compensator_modes", 6))
-    exact = exact_loop_poles(sc, count=max(1, int(np.sum(visible.imag > 0) + np.sum(visible.imag == 0))))
+    try:
+        exact = exact_loop_poles(sc, count=max(1, int(np.sum(visible.imag > 0) + np.sum(visible.imag == 0))))
+    except ExactSolutionError as exc:   # e.g. k >= 1, outside Liu's eq. 34: the FE loop's poles still stand
+        out["exact_unavailable"] = str(exc)
+        exact = None
     if exact is not None:
         out["exact_poles"] = [[float(z.real), float(z.imag)] for z in exact]
     return out
