@@ -114,6 +114,30 @@ def test_configuration_sweep():
     np.testing.assert_allclose(J[2], direct.J_alpha[:4], rtol=1e-13)
 
 
+def test_modal_sweep_keeps_the_model_files_configuration(tmp_path):
+    """A model file's [configuration] is the θ̄ of its modal sweep, as of `flexsim modes`; --config overrides only the
+    angles it names, and `config.*` varies one over the file's other (the sweep once ran at the default (0, 90°))."""
+    path = tmp_path / "bent.toml"
+    path.write_text(MODEL.read_text(encoding="utf-8") + "\n[configuration]\ntheta1 = 0.2\ntheta2 = 0.5\n", encoding="utf-8")
+    over = {**ZERO_INERTIA, "mesh.elements": 2}
+
+    def frequencies(sw):
+        return np.array([sweep.evaluate_point(sw.task(i))["results"]["frequencies_hz"] for i in range(len(sw.values))])
+
+    def direct(theta):
+        params = sweep_point.prepare(sw.task(0))[0].params
+        return two_link.modal_quantities(params, 2, theta, basis="cantilever").frequencies_hz[:4]
+
+    sw = sweep.plan(path, "tip1.mass", [1.0], overrides=over, basis="cantilever")
+    assert sw.config == (0.2, 0.5)
+    np.testing.assert_array_equal(frequencies(sw)[0], direct((0.2, 0.5)))
+    assert not np.allclose(direct((0.2, 0.5)), direct(two_link.DEFAULT_CONFIGURATION), rtol=1e-4)
+    sw = sweep.plan(path, "tip1.mass", [1.0], overrides=over, basis="cantilever", config={"theta2": 1.0})
+    assert sw.config == (0.2, 1.0)
+    sw = sweep.plan(path, "config.theta2", [1.0], overrides=over, basis="cantilever")
+    np.testing.assert_array_equal(frequencies(sw)[0], direct((0.2, 1.0)))
+
+
 def test_failed_point_is_recorded():
     sw = fig2(values=(1.0,))
     task = {**sw.task(0), "basis": "nonsense"}

@@ -359,6 +359,16 @@ def test_modes_config_on_single_link(capsys):
     assert "applies to two_link models" in capsys.readouterr().err
 
 
+def test_modes_config_overrides_only_the_angles_it_names(tmp_path, capsys):
+    """`--config theta2=...` on a model file with [configuration]: theta1 stays the file's (it once fell back to 0)."""
+    path = tmp_path / "bent.toml"
+    path.write_text((MODELS / "damaren1998.toml").read_text(encoding="utf-8")
+                    + "\n[configuration]\ntheta1 = 0.2\ntheta2 = 0.5\n", encoding="utf-8")
+    assert main(["modes", str(path), "--elements", "2", "--config", "theta2=1.0", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["configuration_rad"] == {"theta1": 0.2, "theta2": 1.0}
+
+
 def test_model_file_configuration_and_the_measured_default(tmp_path):
     import numpy as np
 

@@ -12,11 +12,9 @@ import math
 from flexsim.cli.common import parse_assignments, print_json
 from flexsim.errors import FlexsimError
 from flexsim.files import modelfile
+from flexsim.model.arms import ARM_CONFIGURATIONS
 from flexsim.studies.frequencies import frequencies
-from flexsim.model.arms.two_link import DEFAULT_CONFIGURATION
 
-#: configuration keys of the two-link arm -> index in θ̄
-CONFIG_KEYS = {"theta1": 0, "theta2": 1}
 #: accepted angle units (suffix of a --config value) -> radians per unit
 ANGLE_UNITS = {"deg": math.pi / 180, "rad": 1.0}
 
@@ -51,21 +49,25 @@ def parse_angle(text: object, where: str) -> float:
     raise FlexsimError(f"{where}: {text!r} is not an angle; give radians (1.5708) or a unit, e.g. 90deg")
 
 
-def parse_configuration(items: list[str] | None, arm: str) -> tuple[float, float] | None:
-    """θ̄ [rad] from ``--config`` assignments (``["theta2=90deg"]``); None when none are given."""
+def parse_configuration(items: list[str] | None, arm: str) -> dict[str, float] | None:
+    """The angles [rad] that ``--config`` assignments (``["theta2=90deg"]``) give, by key; None when none are given.
+    The rest come from the model file's ``[configuration]`` and the arm's defaults
+    (:func:`flexsim.files.modelfile.configuration_angles`)."""
     if not items:
         return None
-    if arm != "two_link":
-        raise FlexsimError(f"--config: arm {arm!r} has no configuration to linearize about; it applies to two_link models")
-    theta = list(DEFAULT_CONFIGURATION)
+    defaults = ARM_CONFIGURATIONS.get(arm)
+    if defaults is None:
+        owners = ", ".join(ARM_CONFIGURATIONS)
+        raise FlexsimError(f"--config: arm {arm!r} has no configuration to linearize about; it applies to {owners} models")
+    given = {}
     for key, value in parse_assignments(items, "--config").items():
-        if key not in CONFIG_KEYS:
-            raise FlexsimError(f"--config {key}: unknown configuration key; known: {', '.join(CONFIG_KEYS)}")
+        if key not in defaults:
+            raise FlexsimError(f"--config {key}: unknown configuration key; known: {', '.join(defaults)}")
         angle = parse_angle(value, f"--config {key}")
         if not math.isfinite(angle):
             raise FlexsimError(f"--config {key}: must be a finite angle; got {value!r}")
-        theta[CONFIG_KEYS[key]] = angle
-    return tuple(theta)
+        given[key] = angle
+    return given
 
 
 def run(args) -> int:
@@ -77,10 +79,7 @@ def run(args) -> int:
         spec = spec.with_overrides(overrides)
     if args.count < 1:
         raise FlexsimError(f"--count must be >= 1; got {args.count}")
-    theta = parse_configuration(args.config, spec.arm)
-    if theta is None and spec.configuration:  # the model file's [configuration], unless --config overrides it
-        theta = (spec.configuration.get("theta1", DEFAULT_CONFIGURATION[0]),
-                 spec.configuration.get("theta2", DEFAULT_CONFIGURATION[1]))
+    theta = modelfile.configuration_angles(spec, parse_configuration(args.config, spec.arm))   # --config over the file
     data = frequencies(spec, args.count, theta, args.basis, args.mu)
     if not data["frequencies_hz"]:
         raise FlexsimError(f"{args.model}: the model has no nonzero natural frequency that can be resolved in double "
@@ -91,7 +90,7 @@ def run(args) -> int:
     if spec.arm == "two_link":
         cfg = data["configuration_rad"]
         print(f"model {data['model']} ({spec.arm}), {data['elements']} {'modes' if data['basis'] == 'cantilever' else 'elements'} "
-              f"per link ({data['basis']}), theta1 = {math.degrees(cfg['theta1']):g} deg, theta2 = {math.degrees(cfg['theta2']):g} deg")
+              f"per link ({data['basis']}), " + ", ".join(f"{key} = {math.degrees(angle):g} deg" for key, angle in cfg.items()))
         print(f"{'mode':>4}  {'f [Hz]':>14}  {'J_alpha':>12}")
         for i, (f, j) in enumerate(zip(data["frequencies_hz"], data["J_alpha"])):
             print(f"{i + 1:>4}  {'inf' if f is None else f'{f:14.6f}':>14}  {j:>12.6g}")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 from scipy import sparse
@@ -276,11 +277,20 @@ def load(path: str | Path) -> ModelSpec:
     return parse(data, str(path), text)
 
 
+def configuration_angles(spec: ModelSpec, given: Mapping[str, float] | None = None) -> tuple[float, ...] | None:
+    """θ̄ [rad] a model is linearized about: ``given`` angles over the file's ``[configuration]`` over the arm's
+    defaults (:data:`~flexsim.model.arms.ARM_CONFIGURATIONS`), in the arm's key order; None for an arm without one."""
+    defaults = ARM_CONFIGURATIONS.get(spec.arm)
+    if defaults is None:
+        return None
+    angles = {**defaults, **spec.configuration, **dict(given or {})}
+    return tuple(float(angles[key]) for key in defaults)
+
+
 def build(spec: ModelSpec) -> Model:
     """Assemble the :class:`flexsim.model.form.Model` of a spec (effects applied)."""
     if spec.configuration:
-        theta = tuple(spec.configuration.get(key, default) for key, default in ARM_CONFIGURATIONS[spec.arm].items())
-        model = ARMS[spec.arm].build(spec.params, spec.elements, theta=theta)
+        model = ARMS[spec.arm].build(spec.params, spec.elements, theta=configuration_angles(spec))
     else:
         model = ARMS[spec.arm].build(spec.params, spec.elements)
     if spec.effects:

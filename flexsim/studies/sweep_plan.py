@@ -18,6 +18,7 @@ import os
 import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 
@@ -122,7 +123,7 @@ class Sweep:
     overrides
         ``--set`` assignments applied at every point.
     config
-        Two-link configuration θ̄ [rad] of a modal sweep (None: the default (0, π/2)).
+        Two-link configuration θ̄ [rad] of a modal sweep, as run (None for other arms).
     basis
         Two-link link discretization of a modal sweep.
     count
@@ -213,7 +214,8 @@ def plan(target: str | os.PathLike, keys, values, *, spacing: str = "list", per:
     overrides
         ``--set`` assignments at every point.
     config
-        Two-link θ̄ [rad] (modal sweeps).
+        Two-link θ̄ [rad] of a modal sweep: all angles (a sequence) or some by key (a mapping, ``{"theta2": 0.5}``)
+        over the model file's ``[configuration]`` and the arm's defaults; None: the file's, else the defaults.
     basis, count, mu
         Modal options: link discretization, modes per point, μ.
     name
@@ -250,6 +252,8 @@ def plan(target: str | os.PathLike, keys, values, *, spacing: str = "list", per:
             raise SweepError(f"--vary {config_keys[0]}: arm {spec.arm!r} has no configuration; config.* applies to two_link")
         if spec.arm != "two_link" and (config is not None or basis is not None):
             raise SweepError(f"--config and --basis apply to two_link models; {path} is {spec.arm}")
+        if spec.arm == "two_link":   # θ̄ as run and archived: the angles given over the file's [configuration]
+            config = modelfile.configuration_angles(spec, config) if config is None or isinstance(config, Mapping) else config
     else:
         if config is not None or basis is not None:
             raise SweepError("--config and --basis apply to modal sweeps (a model file as target), not to scenarios")

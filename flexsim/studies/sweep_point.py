@@ -17,13 +17,13 @@ import numpy as np
 from flexsim.errors import FlexsimError, SweepError
 from flexsim.files import modelfile, scenario as scenario_mod
 from flexsim.linear import modal
-from flexsim.model.arms import two_link
+from flexsim.model.arms import ARM_CONFIGURATIONS, two_link
 from flexsim.simulate import runner
 
 __all__ = ["CONFIG_KEYS", "evaluate_point", "prepare"]
 
-#: configuration keys of a modal sweep of the two-link arm [rad]
-CONFIG_KEYS = ("config.theta1", "config.theta2")
+#: configuration keys of a modal sweep of the two-link arm [rad]: ``config.`` and the arm's configuration keys
+CONFIG_KEYS = tuple(f"config.{key}" for key in ARM_CONFIGURATIONS["two_link"])
 
 
 def prepare(task: dict):
@@ -35,7 +35,8 @@ def prepare(task: dict):
     if task["kind"] == "modes":
         for key in CONFIG_KEYS:
             if key in assignments:
-                config = config or list(two_link.DEFAULT_CONFIGURATION)
+                config = config or list(modelfile.configuration_angles(modelfile.parse(data, task["target"],
+                                                                                        task["target_text"])))
                 config[CONFIG_KEYS.index(key)] = float(assignments.pop(key))
         spec = modelfile.parse(data, task["target"], task["target_text"])
         try:
@@ -53,7 +54,7 @@ def _modes_point(spec, config, task) -> dict[str, np.ndarray]:
     count = task["count"]
     if spec.arm == "two_link":
         basis = task["basis"] or "hermite"
-        theta = two_link.DEFAULT_CONFIGURATION if config is None else tuple(config)
+        theta = modelfile.configuration_angles(spec) if config is None else tuple(config)
         mq = two_link.modal_quantities(spec.params, 1 if basis == "linear" else spec.elements, theta,
                                        mu=task["mu"], basis=basis)
         f = np.full(count, np.nan)
