@@ -377,7 +377,8 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         runner = _Runner(job, problem, model0, pool, token, say)
         every = list(cands)
         if large is not None:
-            cands, screened = large_motion.screen(problem, cands, problem.base_build([]), split + 1, progress=say)
+            cands, screened = large_motion.screen(problem, cands, problem.base_build([]), split + 1, progress=say,
+                                                  run=runner)
             skipped += screened
         # the screen that stops candidates after their scan was measured on the constrained arm; two-link records
         # at large motion are screened by large_motion.screen above and fit their few candidates fully
@@ -396,22 +397,39 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         # final fits on the whole record for the best candidates (side by side)
         refits = [fit for fit in fits[:REFIT]
                   if not fit.failure and not (best is not None and fit.score > 3.0 * best.score)]
+        # a two-link record: the winner alone first; its polish moves its score from the coarse fit mesh's to the
+        # converged model's (443 -> 1.02 x noise on the example), and the others are refitted only if still within
+        # 3x of that
+        later = refits[1:] if large is not None else []
+        refits = refits[: len(refits) - len(later)]
+
+        def take(fit, out) -> bool:
+            """The whole-record values of a refit into ``fit``; False (fit-segment values kept) when it failed."""
+            if "failure" in out:
+                say(f"  refit of {fit.candidate.label} failed ({out['failure']}); keeping the fit-segment values")
+                return False
+            fit.parameters, fit.uncertainty, fit.at_bound, fit.refit = (out["values"], out["uncertainty"],
+                                                                        out["at_bound"], True)
+            fit.full = {c: (rms(out["R"][:, j] * S[j]) / (rms(Y[:, j]) or 1.0), float(rms(out["R"][:, j])))
+                        for j, c in enumerate(outputs)}
+            return True
+
         if refits:
             say(f"refitting {', '.join(f.candidate.label for f in refits)} on the whole record")
         for fit, out in zip(refits, runner("refit", [([f.candidate], dict(f.parameters)) for f in refits])):
-            if "failure" in out:
-                say(f"  refit of {fit.candidate.label} failed ({out['failure']}); keeping the fit-segment values")
+            if not take(fit, out):
                 continue
-            values, unc, at_bound, R = out["values"], out["uncertainty"], out["at_bound"], out["R"]
-            fit.parameters, fit.uncertainty, fit.at_bound, fit.refit = values, unc, at_bound, True
-            fit.full = {c: (rms(R[:, j] * S[j]) / (rms(Y[:, j]) or 1.0), float(rms(R[:, j])))
-                        for j, c in enumerate(outputs)}
             if fit is best and large is not None:  # the fit mesh's bias (flexsim.judge.large_motion.polish)
                 large_motion.polish(problem, fit, model0, lambda extra: large.build(elements, extra), progress=say,
                                     job=job)
                 verdict = best.candidate.name if best.removed >= EXPLAINED and not matched else verdict
             if fit is best and verdict == best.candidate.name:
                 _refine_nuisance(problem, fit, model0, S, Y, outputs, say)
+        later = [fit for fit in later if best is None or fit.score <= 3.0 * best.score]
+        if later:
+            say(f"refitting {', '.join(f.candidate.label for f in later)} on the whole record")
+        for fit, out in zip(later, runner("refit", [([f.candidate], dict(f.parameters)) for f in later])):
+            take(fit, out)
 
         # several effects at once: forward selection with backward checks (flexsim.judge.combine)
         selection = None
@@ -421,7 +439,8 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
                                                          len(measurement.time) - split))) > 0:
                 # the set's next effects are screened again with the winner (large_motion.additions)
                 say(f"screening the candidates for a second effect with {best.candidate.label}")
-                search = [best] + large_motion.additions(problem, [best], every, model0, split + 1, progress=say)
+                search = [best] + large_motion.additions(problem, [best], every, model0, split + 1, progress=say,
+                                                               run=runner)
             selection = select(job, problem, model0, search, say, run=runner,
                                grow=runner.correct_at_set if large is not None else None)
             if large is not None and len(selection.fits) > 1:  # the fit mesh's bias (large_motion.polish_set)
@@ -554,6 +573,8 @@ def _task(kind: str, job: Job) -> Callable:
     their own values (``flexsim.judge.large_motion.polished_trial``)."""
     if kind == "refit":
         return _refit
+    if kind == "columns":
+        return large_motion.columns_task
     if kind == "trial" and job.large_motion is not None:
         return functools.partial(large_motion.polished_trial, TASKS[kind])
     return TASKS[kind]

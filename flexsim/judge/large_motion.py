@@ -555,12 +555,33 @@ def _sensitivities(problem, declare: Callable[[dict], list], start: dict, bounds
     return cols, lo, hi, maps
 
 
-def _linearized(problem, cands, model0, stop: int, members: Sequence = (), progress=None, what: str = ""):
+def columns_task(job, problem, model0, members: list, payload) -> dict:
+    """The linearized columns of one candidate (``members[0]``) added to the declarations ``payload[0]``, on
+    samples [0, ``payload[1]``) (:func:`_sensitivities`), about the replay of those declarations alone: a task of
+    the worker processes (``flexsim.judge.diagnose``) or of this one. Plain data: {"columns": (columns, lo, hi,
+    maps)}, or {"failure": message}. The replay about which the columns are taken is made where they are (the
+    worker's cache keeps it), so that "the effect changes the replay" compares replays of one process.
+    """
+    fixed, stop = list(payload[0]), int(payload[1])
+    cand = members[0]
+    effect = cand.effect
+    try:
+        Y0 = problem.simulate(problem.base_build(fixed), stop)
+        return {"columns": _sensitivities(problem, lambda values: fixed + cand.declarations(values),
+                                          dict(effect.defaults(model0)), effect.bounds(model0), Y0, stop)}
+    except (FlexsimError, PluginError, ModelFileError, np.linalg.LinAlgError, ValueError) as exc:
+        return {"failure": str(exc)}
+
+
+def _linearized(problem, cands, model0, stop: int, members: Sequence = (), progress=None, what: str = "",
+                run=None):
     """The linearized step of each candidate added to ``members`` ((candidate, values) pairs, re-adjusted with it).
 
     Returns ((cost, candidate, values) sorted by cost, the cost before): the residual energy on [0, stop) after
     the bounded linear least squares min ||r_0 − S α|| over the members' and the candidate's columns
-    (:func:`_sensitivities`), and the candidate's parameter values at its α.
+    (:func:`_sensitivities`), and the candidate's parameter values at its α. The candidates' columns are
+    :func:`columns_task`\ s, run by ``run(kind, [(members, payload), ...])`` (the worker processes of
+    ``flexsim.judge.diagnose``), here in turn when None.
     """
     from scipy.optimize import lsq_linear
 
@@ -581,13 +602,19 @@ def _linearized(problem, cands, model0, stop: int, members: Sequence = (), progr
 
         c, a, b, _ = _sensitivities(problem, declare_member, v, m.effect.bounds(model0), Y0, stop)
         cols, lo, hi = cols + c, lo + a, hi + b
+    tasks = [([cand], (fixed, stop)) for cand in cands]
+    if run is None:
+        outs = [columns_task(None, problem, model0, *task) for task in tasks]
+    else:
+        outs = run("columns", tasks)
     scored = []
-    for cand in cands:
+    for cand, out in zip(cands, outs):
         effect = cand.effect
         values = None
         try:
-            c, a, b, maps = _sensitivities(problem, lambda values: fixed + cand.declarations(values),
-                                           dict(effect.defaults(model0)), effect.bounds(model0), Y0, stop)
+            if "failure" in out:
+                raise FlexsimError(out["failure"])
+            c, a, b, maps = out["columns"]
             S = np.column_stack(cols + c)
             sol = lsq_linear(S, r0.ravel(), bounds=(np.array(lo + a), np.array(hi + b)))
             cost = float(np.sum((r0.ravel() - S @ sol.x) ** 2))
@@ -600,23 +627,24 @@ def _linearized(problem, cands, model0, stop: int, members: Sequence = (), progr
             if progress:
                 progress(f"screening {cand.label}{what}: {exc}")
         scored.append((cost, cand, values))
-        if progress:
+        if progress and math.isfinite(cost):
             progress(f"screening {cand.label}{what}: a linearized step leaves {cost / max(cost0, 1e-300):.3g} of the "
                      "fit-segment residual energy")
     scored.sort(key=lambda item: item[0])
     return scored, cost0
 
 
-def screen(problem, cands, model0, stop: int, keep: int = SCREEN_KEEP, progress: Callable[[str], None] | None = None):
+def screen(problem, cands, model0, stop: int, keep: int = SCREEN_KEEP, progress: Callable[[str], None] | None = None,
+           run=None):
     """The candidates worth a full fit: those whose linearized step removes most of the fit-segment residual.
 
     For each candidate one replay per parameter gives the sensitivity column s_p = (ŷ(p_probe) − ŷ(p_0))/σ on
     [0, stop) (p_probe its default; for a parameter whose default is the nominal arm, e.g. a recalibration or a
     gain, 1.05 times it), and the bounded linear least squares min ||r_0 − S α|| (α >= 0 where the effect is
     absent at p = 0) predicts the cost after a fit. The ``keep`` lowest are fitted; the others are reported as
-    screened out. Returns (kept, notes).
+    screened out. Returns (kept, notes). ``run``: as :func:`_linearized`.
     """
-    scored, cost0 = _linearized(problem, cands, model0, stop, progress=progress)
+    scored, cost0 = _linearized(problem, cands, model0, stop, progress=progress, run=run)
     kept = [c for cost, c, _ in scored[:keep] if math.isfinite(cost)]
     notes = [f"{c.label}: screened out (a linearized step leaves {cost / max(cost0, 1e-300):.3g} of the fit-segment "
              f"residual energy; the {keep} best were fitted)" for cost, c, _ in scored[keep:]]
@@ -624,7 +652,7 @@ def screen(problem, cands, model0, stop: int, keep: int = SCREEN_KEEP, progress:
 
 
 def additions(problem, members: Sequence, cands, model0, stop: int, keep: int = SEARCH_KEEP,
-              progress: Callable[[str], None] | None = None) -> list:
+              progress: Callable[[str], None] | None = None, run=None) -> list:
     """The candidates the search for a set tries with ``members`` (fits, the set so far): a linearized step each.
 
     The single fits are screened against the nominal model (:func:`screen`): an effect that is second in size
@@ -641,7 +669,7 @@ def additions(problem, members: Sequence, cands, model0, stop: int, keep: int = 
     others = [c for c in cands if c.name not in kinds]
     what = " with " + " + ".join(f.candidate.label for f in members)
     scored, _ = _linearized(problem, others, model0, stop, [(f.candidate, f.parameters) for f in members],
-                            progress, what)
+                            progress, what, run=run)
     return [CandidateFit(c, parameters=values) for cost, c, values in scored[:keep] if math.isfinite(cost)]
 
 
