@@ -33,6 +33,7 @@ model and the wall time, and how many sets were found exactly::
 
     .venv/bin/python benchmarks/bench_diagnose.py --sets 4
     .venv/bin/python benchmarks/bench_diagnose.py --sets 10 --small   # the records of the tests, ~10 s a set
+    .venv/bin/python benchmarks/bench_diagnose.py --sets 10 --small --seed 7   # other draws
 """
 
 from __future__ import annotations
@@ -228,7 +229,7 @@ def small_cases(rng):
     ]
 
 
-def part3(draws: int, sizes: list[int], small: bool = False) -> None:
+def part3(draws: int, sizes: list[int], small: bool = False, seed: int = 20261218) -> None:
     """Several hidden effects at once: ``draws`` random sets of each size, distinct kinds from part 2's catalog
     (``small``: the 1 s records, 6 elements and linear candidates of ``tests/test_diagnose_sets.py``)."""
     if small:
@@ -247,7 +248,7 @@ def part3(draws: int, sizes: list[int], small: bool = False) -> None:
               f"{spec.name} ({spec.elements} elements, refined by diagnose); load average {_load()}")
     failures = total = 0
     for size in sizes:
-        rng = np.random.default_rng(20261218 + size)
+        rng = np.random.default_rng(seed + size)
         for draw in range(draws):
             catalog = small_cases(rng) if small else [c for c in hidden_cases(rng) if c[0] != "none"]
             picked = [catalog[i] for i in rng.choice(len(catalog), size=size, replace=False)]
@@ -295,9 +296,10 @@ def main() -> None:
                         help="part 3 only: N random sets of each size (--set-sizes) of hidden effects")
     parser.add_argument("--set-sizes", default="2,3", help="sizes of the sets of part 3 (default 2,3)")
     parser.add_argument("--small", action="store_true", help="part 3 at the tests' small size (1 s, 6 elements)")
+    parser.add_argument("--seed", type=int, default=20261218, help="part 3: seed of the draws (+ the set size)")
     args = parser.parse_args()
     if args.sets:
-        part3(args.sets, [int(x) for x in args.set_sizes.split(",")], args.small)
+        part3(args.sets, [int(x) for x in args.set_sizes.split(",")], args.small, args.seed)
         return
     if args.before is not None:
         part0(args.before.resolve(), args.repeat, args.example_only)

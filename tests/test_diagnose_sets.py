@@ -164,6 +164,30 @@ def test_a_mimicked_effect_is_swapped_out(spec):
     assert max(ch.error_noise for ch in d.final.channels.values()) <= 1.5
 
 
+#: a set the first two starts miss (benchmarks/bench_diagnose.py --sets 10 --small, seed 20261218): the compliance
+#: mimics the softer link and the link mass the tip inertia; the third start, from the tip inertia, finds it
+THIRD_START = [{"name": "parameter:link.EI", "value": 2.473}, {"name": "hub_viscous_friction", "b": 0.01339},
+               {"name": "tip_rotary_inertia", "inertia": 0.007303}]
+
+
+@pytest.mark.slow(reason="8.5 s on the idle 2-core machine, beyond the default suite's budget")
+def test_a_set_the_first_two_starts_miss_is_found_from_the_third(spec):
+    """THIRD_START among five candidates: the searches from the contact compliance and from the link mass end off
+    (hundreds x noise held out); the one from the tip rotary inertia finds the hidden set, each value within 1 %."""
+    names = ["contact_compliance", "parameter:link.mass_per_length", "tip_rotary_inertia", "parameter:link.EI",
+             "hub_viscous_friction"]
+    d = diagnose(spec, measured_run(THIRD_START), names=names, refine=False, modes=False)
+    assert [st.action for st in d.selection.steps][0] == "add tip_rotary_inertia", d.selection.steps
+    assert any("the search started from contact_compliance" in n and "from parameter:link.mass_per_length" in n
+               for n in d.selection.notes), d.selection.notes
+    found = {f.candidate.name: f for f in d.effects}
+    assert set(found) == {h["name"] for h in THIRD_START}, d.description
+    for h in THIRD_START:
+        key = next(k for k in h if k != "name")
+        assert found[h["name"]].parameters[key] == pytest.approx(h[key], rel=0.01)
+    assert max(ch.error_noise for ch in d.final.channels.values()) <= 1.5
+
+
 def test_sensor_low_pass_that_pulls_the_set_is_named(spec):
     """A 2 ms low-pass on the hub-angle sensor on top of Kelvin-Voigt damping: the set chosen to follow it
     spreads the error over the other channels; refitted without the hub angle it matches them (within 1.5

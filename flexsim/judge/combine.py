@@ -97,8 +97,11 @@ JOINT_NFEV = 10
 #: the profiled scan of a screening fit takes every SCAN_STRIDE-th point of the log grid first (4 per decade),
 #: then walks to the neighbouring minimum (:meth:`flexsim.judge.fit.Objective.scan`)
 SCAN_STRIDE = 4
-#: searches started again from the next best single fits at most, when the first leaves a channel off
-RESTARTS = 1
+#: searches started again from the next best single fits at most, when the first leaves a channel off: with 1, 2 of
+#: 10 seeded three-effect draws of benchmarks/bench_diagnose.py --small ended unexplained, both found from the third
+#: start (the tip rotary inertia, third alone; link stiffness -15 % + hub viscous friction + tip rotary inertia,
+#: and -10 % + contact compliance + tip rotary inertia, whose first start, the compliance, mimics the softer link)
+RESTARTS = 2
 #: the best screened candidates whose pairs are tried when no single one lowers the score
 PAIR_FROM = 4
 #: swaps taken in a row at most
