@@ -276,9 +276,12 @@ def part3(draws: int, sizes: list[int], small: bool = False, seed: int = 2026121
             ok = ok and after <= 1.5
             failures += not ok
             total += 1
+            also = d.selection.alternatives if d.selection is not None else []
             print(f"  {size} hidden: {'; '.join(errors)}\n     verdict {d.verdict}, chosen "
                   f"{' + '.join(found) or '-'}, worst channel after {after:.2f} x noise, {wall:.1f} s"
-                  f"{'' if ok else '  <-- FAIL'}", flush=True)
+                  f"{'' if ok else '  <-- FAIL'}"
+                  + "".join(f"\n     as consistent: {' + '.join(a['effects'])} ({a['score']:.3g} x noise)" for a in also),
+                  flush=True)
     print(f"  {total - failures} of {total} sets found exactly (each value within 10 %, every channel within 1.5 x "
           f"noise); load average {_load()}")
 

@@ -16,12 +16,14 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from flexsim.files import modelfile
 from flexsim.files.measurement import Channel, Measurement
+from flexsim.judge.combine import alternatives
 from flexsim.judge.diagnose import LEFT, diagnose
 from test_diagnose import ELEMENTS, MODEL, measured_run
 
@@ -186,6 +188,48 @@ def test_a_set_the_first_two_starts_miss_is_found_from_the_third(spec):
         key = next(k for k in h if k != "name")
         assert found[h["name"]].parameters[key] == pytest.approx(h[key], rel=0.01)
     assert max(ch.error_noise for ch in d.final.channels.values()) <= 1.5
+
+
+def test_alternatives_are_the_other_sets_within_the_noise_of_the_chosen_score():
+    """combine.alternatives: other member sets only, every held-out channel within LEFT, a score within
+    3 / sqrt(2 n_b p) of the chosen one's (600 held-out samples, 3 channels: 5 %); the best of each set."""
+    job = SimpleNamespace(measurement=SimpleNamespace(time=np.zeros(1000)), split=400,
+                          outputs=["hub_angle", "contact_force", "root_moment"])
+    cand = {k: SimpleNamespace(key=k, label=k) for k in "abcde"}
+
+    def trial(score, worst=1.0):
+        return {"score": score, "heldout": {"hub_angle": worst, "contact_force": 1.0, "root_moment": 1.0},
+                "tables": [{"x": score}]}
+
+    judged = [([cand["a"], cand["b"]], trial(1.10)),          # the chosen set itself
+              ([cand["a"], cand["c"]], trial(1.14)),          # within 5 %: kept
+              ([cand["a"], cand["c"]], trial(1.12)),          # the same set judged better: this one is kept
+              ([cand["a"], cand["d"]], trial(1.16)),          # 5.5 % above: not
+              ([cand["b"], cand["e"]], trial(1.05, worst=1.6)),   # a channel above LEFT: not
+              ([cand["c"], cand["b"], cand["a"]], trial(1.09))]   # another set, better: kept, first
+    out = alternatives(job, [cand["a"], cand["b"]], 1.10, judged)
+    assert [a["effects"] for a in out] == [["c", "b", "a"], ["a", "c"]]
+    assert [a["score"] for a in out] == [1.09, 1.12] and out[1]["parameters"] == [{"x": 1.12}]
+
+
+#: three hidden effects (benchmarks/bench_diagnose.py --sets 10 --small --seed 7) that another set fits as well
+AMBIGUOUS = [{"name": "sensor_gain", "gain": 0.8373156224262642, "channel": "hub_angle"},
+             {"name": "parameter:link.EI", "value": 3.4705064723556776},
+             {"name": "parameter:link.mass_per_length", "value": 0.3561627358138814}]
+
+
+@pytest.mark.slow(reason="6 s on the idle 2-core machine, beyond the default suite's budget")
+def test_a_set_the_data_cannot_tell_from_another_is_said_so(spec):
+    """AMBIGUOUS: link stiffness, hub inertia and a hub-angle gain, and link stiffness, hub inertia and link mass,
+    both fit to 1.12 x noise held out (a stiffness and a mass scaled together shift the frequencies as the hub
+    inertia does); the search names the one it did not choose beside the one it did."""
+    d = diagnose(spec, measured_run(AMBIGUOUS), names=LINEAR, refine=False, modes=False)
+    chosen = {f.candidate.name for f in d.effects}
+    assert max(ch.error_noise for ch in d.final.channels.values()) <= 1.5
+    assert d.selection.alternatives, d.description
+    other = set(d.selection.alternatives[0]["effects"])
+    assert other != chosen and {"parameter:link.EI", "parameter:hub.inertia"} <= other | chosen
+    assert "do not tell the chosen set from" in d.description
 
 
 def test_sensor_low_pass_that_pulls_the_set_is_named(spec):

@@ -206,6 +206,9 @@ class Selection:
     removed: float
     heldout: dict
     full: dict
+    #: other sets the search judged that the held-out data cannot tell from the chosen one (:func:`alternatives`):
+    #: {"effects": [labels], "parameters": [tables], "score": held-out score}
+    alternatives: list = field(default_factory=list)
 
 
 def _excess_left(job: Job, heldout: dict) -> float:
@@ -268,6 +271,36 @@ Mapper = Callable[[str, list], list]
 def in_process(job, problem, model0) -> Mapper:
     """A :data:`Mapper` that runs the tasks one after the other in this process."""
     return lambda kind, items: [TASKS[kind](job, problem, model0, members, tables) for members, tables in items]
+
+
+def _recorded(run: Mapper, log: list) -> Mapper:
+    """``run``, keeping each trial it fits and judges in ``log`` as (members, result)."""
+    def mapper(kind: str, items: list) -> list:
+        results = run(kind, items)
+        if kind == "trial":
+            log.extend((list(members), r) for (members, _), r in zip(items, results) if "failure" not in r)
+        return results
+
+    return mapper
+
+
+def alternatives(job: Job, chosen: Sequence[Candidate], score: float, judged: Sequence[tuple[list, dict]]) -> list:
+    """The sets among ``judged`` ((members, trial result) of the search) that the held-out data cannot tell from
+    ``chosen``: other members, every held-out channel within ``LEFT`` noise, and a score within three standard
+    errors of a noise RMS over the held-out segment (3 / sqrt(2 n_b) relative) of the chosen set's ``score``;
+    the best judgement of each, lowest score first."""
+    n_b = max(1, job.measurement.time.size - job.split)
+    limit = score * (1.0 + 3.0 / math.sqrt(2.0 * n_b * len(job.outputs)))
+    key = frozenset(m.key for m in chosen)
+    best: dict = {}
+    for members, r in judged:
+        k = frozenset(m.key for m in members)
+        if k == key or max(r["heldout"].values()) > LEFT or r["score"] > limit:
+            continue
+        if k not in best or r["score"] < best[k]["score"]:
+            best[k] = {"effects": [m.label for m in members], "parameters": [dict(t) for t in r["tables"]],
+                       "score": float(r["score"])}
+    return sorted(best.values(), key=lambda a: a["score"])
 
 
 def _trials(run: Mapper, items: list, say) -> list[dict | None]:
@@ -598,7 +631,8 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
     ``flexsim.judge.verdict.LEFT`` noise, the search starts again from the next best single fit (of another
     kind, :data:`RESTARTS` more) and keeps the set with the lowest held-out score.
     """
-    run = run or in_process(job, problem, model0)
+    judged: list = []
+    run = _recorded(run or in_process(job, problem, model0), judged)
     singles = [f for f in fits if not f.failure]
     fs = 1.0 / float(np.median(np.diff(job.measurement.time)))
     paths, seen = [], set()
@@ -617,8 +651,14 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
             f"{p[3].candidate.label} (ending at {' + '.join(m.label for m in p[0]['members'])}, "
             f"{p[0]['score']:.3g} x noise held out)" for p in paths)
             + f"; the set from {first.candidate.label} is kept")
+    others = alternatives(job, current["members"], current["score"], judged)
+    if others:
+        notes.append("the held-out data do not tell the chosen set from " + "; from ".join(
+            f"{' + '.join(a['effects'])} ({a['score']:.3g} x noise held out, the chosen set {current['score']:.3g})"
+            for a in others[:3]) + ": an input that excites where their responses differ would tell them apart")
     if len(current["members"]) == 1 and current["members"][0].key == first.candidate.key:
-        return Selection([first], steps, notes, {}, first.score, first.removed, dict(first.heldout), dict(first.full))
+        return Selection([first], steps, notes, {}, first.score, first.removed, dict(first.heldout), dict(first.full),
+                         others)
     # the set on the whole record: parameters, uncertainties, correlations
     say(f"refitting {' + '.join(m.label for m in current['members'])} jointly on the whole record")
     info: dict = {}
@@ -646,4 +686,4 @@ def select(job: Job, problem: Problem, model0, fits: Sequence[CandidateFit], say
         correlation = {a: {b: float(info["correlation"][i, j]) for j, b in enumerate(labels)}
                        for i, a in enumerate(labels)}
     return Selection(out, steps, notes, correlation, current["score"], current["removed"], dict(current["heldout"]),
-                     whole)
+                     whole, others)

@@ -210,6 +210,7 @@ class Diagnosis:
                 "set": [{"effect": f.candidate.name, "label": f.candidate.label, "options": f.candidate.options,
                          "parameters": f.parameters, "uncertainty": f.uncertainty} for f in self.selection.fits],
                 "identifiability": list(self.selection.notes),
+                "alternatives": list(self.selection.alternatives),
                 "heldout_score": self.selection.score, "removed": self.selection.removed},
         }
         return finite_json(out)
