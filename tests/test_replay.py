@@ -174,6 +174,31 @@ def test_compiled_friction_replay_takes_the_python_steps(hold, form, monkeypatch
     np.testing.assert_allclose(compiled, python, rtol=0, atol=tol * np.abs(python).max(axis=0).min())
 
 
+@pytest.mark.parametrize("effect", [{"name": "kelvin_voigt_damping", "c": 2.7e-3},
+                                    {"name": "contact_compliance", "stiffness": 800.0}], ids=["kelvin-voigt", "compliance"])
+def test_compiled_friction_replay_at_64_elements_with_a_damping_or_a_compliance(effect, monkeypatch):
+    """Beside a Kelvin-Voigt damping or a contact compliance at 64 elements the unbalanced eigenvectors of the
+    step map have cond 1e8-2.5e8 (over MODAL_CONDITION: the Python stepper ran, 4x slower), 1e7 balanced, and
+    the damping's modes near critical damping leave off-diagonal terms of 1.1e-9 in the coarser levels: the
+    compiled replay runs, the same sub-steps as the Python stepper and the same outputs to 1e-8 of the peaks
+    (measured 3.6e-9 on 3 s of the example's torque)."""
+    from flexsim.model.effects.hub import CoulombTorque
+    from flexsim.simulate import nonlinear
+
+    model = apply_effects(arm(64), [{"name": "hub_coulomb_friction", "torque": 0.0265}, effect])
+    t = np.arange(0.0, 0.2 + 1e-12, 5e-4)
+    U = torque(t)[:, None]
+    ss = state_space(model, OUTPUTS)
+    stepper = nonlinear._NonlinearStepper(ss, 5e-4, "linear", 128, 1e-3, 1e-2)
+    assert nonlinear._modal_levels(stepper.fast_levels, ss, 1) is not None
+    compiled, how = simulate_outputs(model, t, U, OUTPUTS, hold="linear")
+    monkeypatch.setattr(CoulombTorque, "compiled_law", None)
+    python, how_python = simulate_outputs(model, t, U, OUTPUTS, hold="linear")
+    assert how["substeps_taken"] == how_python["substeps_taken"] > t.size
+    off = np.abs(compiled - python).max(axis=0) / np.abs(python).max(axis=0)
+    assert np.all(off <= 1e-8), off
+
+
 def test_friction_maps_cached_for_another_force_serve_the_scalar_path(monkeypatch):
     """The sub-step maps are cached by the model's linear part: a first replay whose force has no scalar rate law
     (the generic Newton path) must not leave the next one, with the scalar law, without its stacked maps."""

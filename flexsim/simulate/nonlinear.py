@@ -26,6 +26,7 @@ import numpy as np
 from flexsim.errors import IntegrationError
 from flexsim.linear.discretize import discretize
 from flexsim.linear.statespace import StateSpace
+from flexsim.simulate.integrators.modal import balanced
 
 #: most sub-steps of a sample interval for a nonlinear model (a power of 2; checked against twice as many)
 DEFAULT_SUBSTEPS = 128
@@ -287,10 +288,10 @@ def _compiled_response(stepper: _NonlinearStepper, ss: StateSpace, U: np.ndarray
     return None
 
 
-#: largest condition number of the eigenvectors for the compiled modal replay of friction (else the Python one).
-#: Most of it is the scale between positions and rates (about 9e6 for the 32-element constrained arm, 8e2 once
-#: balanced); there the modal replay differs from the Python (dense) stepper by about 1e-8 of each output's peak, four orders
-#: below the sensor noise of the example (hub angle: 2e-4 of its peak)
+#: largest condition number of the eigenvectors (of the balanced step map) for the compiled modal replay of friction
+#: (else the Python one). Unbalanced, the scale between positions and rates gave about 9e6 for the 32-element
+#: constrained arm (8e2 once balanced); there the modal replay differed from the Python (dense) stepper by about 1e-8
+#: of each output's peak, four orders below the sensor noise of the example (hub angle: 2e-4 of its peak)
 MODAL_CONDITION = 1e8
 
 
@@ -301,21 +302,28 @@ def _modal_levels(levels, ss: StateSpace, nu: int):
 
     A level's transition is the finest one's power (two steps composed per level), so one eigen-decomposition
     serves all; each level is transformed as built (W P_d V), not recomputed from powers, and its off-diagonal
-    part must vanish to 1e-9 of its diagonal."""
+    part must vanish to 1e-8 of its diagonal: the round-off of a basis of condition 1e7 (a Kelvin-Voigt damping
+    of 2.7e-3 s at 64 elements makes modes near critical damping: off-diagonal 1.1e-9 at the finest level; the
+    replay differs from the Python stepper's by 3.6e-9 of each output's peak, with the same sub-steps, in 0.3 s
+    instead of 1.4 s)."""
     finest = levels[-1][0]
     nx = finest.shape[0]
     try:
-        mu, V = np.linalg.eig(finest[:, :nx])
-        if not np.all(np.isfinite(mu)) or np.linalg.cond(V) > MODAL_CONDITION:
+        # balanced first (a diagonal similarity by powers of two, exact): the scale between positions and rates
+        # alone gives the eigenvectors cond 7e7 at 64 elements (over MODAL_CONDITION with a Kelvin-Voigt damping
+        # or a contact compliance, so the Python stepper ran), 1e3 once balanced
+        d = balanced(finest[:, :nx])
+        mu, Vb = np.linalg.eig(finest[:, :nx] * d[None, :] / d[:, None])
+        if not np.all(np.isfinite(mu)) or np.linalg.cond(Vb) > MODAL_CONDITION:
             return None
-        W = np.linalg.inv(V)
-    except np.linalg.LinAlgError:
+        V, W = Vb * d[:, None], np.linalg.inv(Vb) / d[None, :]
+    except (np.linalg.LinAlgError, ValueError):
         return None
     LAM, G0, G1, F0, GF1 = [], [], [], [], []
     for M, gf1, ev, pv in levels:
         D = W @ M[:, :nx] @ V
         lam = np.diag(D).copy()
-        if np.max(np.abs(D - np.diag(lam))) > 1e-9 * max(np.max(np.abs(lam)), 1e-300):
+        if np.max(np.abs(D - np.diag(lam))) > 1e-8 * max(np.max(np.abs(lam)), 1e-300):
             return None
         LAM.append(lam)
         G0.append(W @ M[:, nx:nx + nu])
