@@ -552,7 +552,8 @@ def _grow_from(job: Job, problem: Problem, run: Mapper, first: CandidateFit, sin
     refused: set[str] = set()
     while len(current["members"]) < MAX_EFFECTS and _excess_left(job, current["heldout"]) > 0:
         here = frozenset(m.key for m in current["members"])
-        if len(here) > 1 and here in seen:
+        # a set an earlier start reached (or began from: a backward check can drop back to its single effect)
+        if here in seen and here != frozenset({first.candidate.key}):
             say(f"  {' + '.join(m.label for m in current['members'])} was reached from an earlier start: "
                 "this search goes no further")
             break
