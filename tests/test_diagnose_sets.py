@@ -149,6 +149,17 @@ def test_apply_writes_the_whole_set(tmp_path):
     modelfile.build(applied)
 
 
+def _assert_found(d, hidden: list[dict], rel: float) -> None:
+    """The diagnosis ``d`` chose exactly the ``hidden`` effects, each value within ``rel``, and the applied model
+    matches within 1.5 x noise."""
+    found = {f.candidate.name: f for f in d.effects}
+    assert set(found) == {h["name"] for h in hidden}, d.description
+    for h in hidden:
+        key = next(k for k in h if k != "name")
+        assert found[h["name"]].parameters[key] == pytest.approx(h[key], rel=rel)
+    assert max(ch.error_noise for ch in d.final.channels.values()) <= 1.5
+
+
 def test_a_mimicked_effect_is_swapped_out(spec):
     """MIMICKED among five candidates (the three hidden, the tip inertia that mimics the hub inertia, and hub
     friction): the search takes the tip inertia first, swaps it for the hub inertia and ends with the hidden
@@ -158,12 +169,7 @@ def test_a_mimicked_effect_is_swapped_out(spec):
     actions = [st.action for st in d.selection.steps]
     assert actions[0] == "add tip_rotary_inertia", actions  # the trap: the mimic is the best single candidate
     assert "swap tip_rotary_inertia for parameter:hub.inertia" in actions, actions
-    found = {f.candidate.name: f for f in d.effects}
-    assert set(found) == {h["name"] for h in MIMICKED}, d.description
-    for h in MIMICKED:
-        key = next(k for k in h if k != "name")
-        assert found[h["name"]].parameters[key] == pytest.approx(h[key], rel=0.10)
-    assert max(ch.error_noise for ch in d.final.channels.values()) <= 1.5
+    _assert_found(d, MIMICKED, rel=0.10)
 
 
 #: a set the first two starts miss (benchmarks/bench_diagnose.py --sets 10 --small, seed 20261218): the compliance
@@ -182,12 +188,7 @@ def test_a_set_the_first_two_starts_miss_is_found_from_the_third(spec):
     assert [st.action for st in d.selection.steps][0] == "add tip_rotary_inertia", d.selection.steps
     assert any("the search started from contact_compliance" in n and "from parameter:link.mass_per_length" in n
                for n in d.selection.notes), d.selection.notes
-    found = {f.candidate.name: f for f in d.effects}
-    assert set(found) == {h["name"] for h in THIRD_START}, d.description
-    for h in THIRD_START:
-        key = next(k for k in h if k != "name")
-        assert found[h["name"]].parameters[key] == pytest.approx(h[key], rel=0.01)
-    assert max(ch.error_noise for ch in d.final.channels.values()) <= 1.5
+    _assert_found(d, THIRD_START, rel=0.01)
 
 
 def test_alternatives_are_the_other_sets_within_the_noise_of_the_chosen_score():

@@ -102,8 +102,11 @@ SCAN_STRIDE = 4
 #: start (the tip rotary inertia, third alone; link stiffness -15 % + hub viscous friction + tip rotary inertia,
 #: and -10 % + contact compliance + tip rotary inertia, whose first start, the compliance, mimics the softer link)
 RESTARTS = 2
-#: the best screened candidates whose pairs are tried when no single one lowers the score
-PAIR_FROM = 4
+#: the best screened candidates whose pairs are tried when no single one lowers the score: with 4, the full-size
+#: hub Coulomb friction 0.032 N m + actuator lag + hub inertia -9 % (benchmarks/bench_diagnose.py --sets 3) ended
+#: unexplained after 164 s (the lag screened fifth or lower beside the friction); with 6 (15 pairs) it is found from
+#: the first start, {Coulomb, hub inertia + lag}, in 84 s
+PAIR_FROM = 6
 #: swaps taken in a row at most
 MAX_SWAPS = 2
 

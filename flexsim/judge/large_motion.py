@@ -580,7 +580,7 @@ def _linearized(problem, cands, model0, stop: int, members: Sequence = (), progr
     Returns ((cost, candidate, values) sorted by cost, the cost before): the residual energy on [0, stop) after
     the bounded linear least squares min ||r_0 − S α|| over the members' and the candidate's columns
     (:func:`_sensitivities`), and the candidate's parameter values at its α. The candidates' columns are
-    :func:`columns_task`\ s, run by ``run(kind, [(members, payload), ...])`` (the worker processes of
+    tasks of :func:`columns_task`, run by ``run(kind, [(members, payload), ...])`` (the worker processes of
     ``flexsim.judge.diagnose``), here in turn when None.
     """
     from scipy.optimize import lsq_linear
