@@ -32,7 +32,7 @@ VOLATILE = {"measurement", "model_path", "wall_time", "elapsed", "path", "second
 
 #: keys added to a JSON after its golden file was stored (2026-12-17: diagnose's chosen set of effects and
 #: the correlations of its joint fit); accepted when the golden file lacks them, compared when it has them
-ADDED = {"effects", "correlation"}
+ADDED = {"effects", "correlation", "alternatives"}
 
 #: name -> (arguments of ``flexsim``, needs shared/, slow)
 JSON_CASES = {

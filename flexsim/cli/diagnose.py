@@ -25,7 +25,7 @@ def add_parser(sub) -> None:
     p.add_argument("--json", action="store_true",
                    help='print {"verdict": ..., "ranking": [{"effect", "parameters", "uncertainty", "error_before", '
                         '"error_after", "evidence"}, ...], "effects": [{"effect", "parameters", "uncertainty"}, ...], '
-                        '"correlation": {...}}')
+                        '"correlation": {...}, "alternatives": [{"effects", "parameters", "score"}, ...]}')
     p.add_argument("--apply", nargs="?", const="", default=None, metavar="NEW_MODEL",
                    help="write the model with the chosen effects and their fitted parameters to NEW_MODEL "
                         "(default: <model>+<effect>[+<effect>...].toml beside the model file)")

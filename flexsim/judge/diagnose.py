@@ -178,6 +178,8 @@ class Diagnosis:
             "effects": [{"effect": f.candidate.name, "parameters": dict(f.parameters), "uncertainty": dict(f.uncertainty)}
                         for f in self.effects],
             "correlation": dict(self.selection.correlation) if self.effects and self.selection else {},
+            # other sets the held-out data cannot tell from the chosen one (flexsim.judge.combine.alternatives)
+            "alternatives": list(self.selection.alternatives) if self.selection else [],
         })
 
     def to_dict(self) -> dict:
@@ -210,7 +212,6 @@ class Diagnosis:
                 "set": [{"effect": f.candidate.name, "label": f.candidate.label, "options": f.candidate.options,
                          "parameters": f.parameters, "uncertainty": f.uncertainty} for f in self.selection.fits],
                 "identifiability": list(self.selection.notes),
-                "alternatives": list(self.selection.alternatives),
                 "heldout_score": self.selection.score, "removed": self.selection.removed},
         }
         return finite_json(out)
