@@ -147,27 +147,41 @@ def example_torque():
     return m.time, m.channels["hub_torque"].values, {n: m.channels[n].noise_std for n in m.outputs}
 
 
-def hidden_cases(rng):
-    def lu(lo, hi):
-        return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+#: the log-uniform spreads of the hidden effects, (parameter, low, high), and the spread of a relative error
+#: (+-, low, high), at full size (part 2) and at the tests' small size, where each is visible on the 1 s record
+SPREADS = {
+    "full": ({"kelvin_voigt_damping": ("c", 3e-4, 5e-3), "hub_viscous_friction": ("b", 3e-3, 5e-2),
+              "hub_coulomb_friction": ("torque", 3e-3, 5e-2), "contact_compliance": ("stiffness", 300.0, 3e4),
+              "tip_rotary_inertia": ("inertia", 5e-4, 1e-2), "actuator_lag": ("time_constant", 3e-4, 5e-3)},
+             (0.05, 0.25)),
+    "small": ({"kelvin_voigt_damping": ("c", 5e-4, 3e-3), "hub_viscous_friction": ("b", 5e-3, 3e-2),
+               "contact_compliance": ("stiffness", 300.0, 3e3), "tip_rotary_inertia": ("inertia", 1e-3, 1e-2),
+               "actuator_lag": ("time_constant", 5e-4, 3e-3)},
+              (0.08, 0.2)),
+}
+
+
+def catalog(rng, size: str = "full") -> list:
+    """(effect, values, the parameter to check) of every hidden effect at a random value (``rng``) inside its
+    spread (:data:`SPREADS`): the log-uniform ones, a sensor gain on a random channel, then the relative errors
+    of the hub inertia, the link stiffness and the link mass."""
+    spreads, (lo_err, hi_err) = SPREADS[size]
 
     def factor():
-        return float(1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(0.05, 0.25))
+        return float(1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(lo_err, hi_err))
 
-    return [
-        ("none", {}, None),
-        ("kelvin_voigt_damping", {"c": lu(3e-4, 5e-3)}, "c"),
-        ("hub_viscous_friction", {"b": lu(3e-3, 5e-2)}, "b"),
-        ("hub_coulomb_friction", {"torque": lu(3e-3, 5e-2)}, "torque"),
-        ("contact_compliance", {"stiffness": lu(300.0, 3e4)}, "stiffness"),
-        ("tip_rotary_inertia", {"inertia": lu(5e-4, 1e-2)}, "inertia"),
-        ("actuator_lag", {"time_constant": lu(3e-4, 5e-3)}, "time_constant"),
-        ("sensor_gain", {"gain": factor(), "channel": str(rng.choice(["hub_angle", "contact_force", "root_moment"]))},
-         "gain"),
-        ("parameter:hub.inertia", {"value": 0.01 * factor()}, "value"),
-        ("parameter:link.EI", {"value": 2.9046 * factor()}, "value"),
-        ("parameter:link.mass_per_length", {"value": 0.405 * factor()}, "value"),
-    ]
+    out = [(name, {key: float(np.exp(rng.uniform(np.log(lo), np.log(hi))))}, key)
+           for name, (key, lo, hi) in spreads.items()]
+    out.append(("sensor_gain", {"gain": factor(), "channel": str(rng.choice(["hub_angle", "contact_force",
+                                                                                "root_moment"]))}, "gain"))
+    out += [(name, {"value": nominal * factor()}, "value") for name, nominal in
+            (("parameter:hub.inertia", 0.01), ("parameter:link.EI", 2.9046), ("parameter:link.mass_per_length", 0.405))]
+    return out
+
+
+def hidden_cases(rng):
+    """The catalog at full size, with the case of no hidden effect first."""
+    return [("none", {}, None)] + catalog(rng, "full")
 
 
 def part2(seeds: int, only: list[str] | None) -> None:
@@ -206,29 +220,6 @@ def part2(seeds: int, only: list[str] | None) -> None:
     print(f"  {failures} failure(s)")
 
 
-def small_cases(rng):
-    """The catalog of the small-size study (the ranges of ``tests/test_diagnose_sets.py``, where each effect is
-    visible on its 1 s record), as :func:`hidden_cases`."""
-    def lu(lo, hi):
-        return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
-
-    def factor():
-        return float(1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(0.08, 0.2))
-
-    return [
-        ("kelvin_voigt_damping", {"c": lu(5e-4, 3e-3)}, "c"),
-        ("hub_viscous_friction", {"b": lu(5e-3, 3e-2)}, "b"),
-        ("contact_compliance", {"stiffness": lu(300.0, 3e3)}, "stiffness"),
-        ("tip_rotary_inertia", {"inertia": lu(1e-3, 1e-2)}, "inertia"),
-        ("actuator_lag", {"time_constant": lu(5e-4, 3e-3)}, "time_constant"),
-        ("sensor_gain", {"gain": factor(), "channel": str(rng.choice(["hub_angle", "contact_force", "root_moment"]))},
-         "gain"),
-        ("parameter:hub.inertia", {"value": 0.01 * factor()}, "value"),
-        ("parameter:link.EI", {"value": 2.9046 * factor()}, "value"),
-        ("parameter:link.mass_per_length", {"value": 0.405 * factor()}, "value"),
-    ]
-
-
 def part3(draws: int, sizes: list[int], small: bool = False, seed: int = 20261218) -> None:
     """Several hidden effects at once: ``draws`` random sets of each size, distinct kinds from part 2's catalog
     (``small``: the 1 s records, 6 elements and linear candidates of ``tests/test_diagnose_sets.py``)."""
@@ -250,8 +241,8 @@ def part3(draws: int, sizes: list[int], small: bool = False, seed: int = 2026121
     for size in sizes:
         rng = np.random.default_rng(seed + size)
         for draw in range(draws):
-            catalog = small_cases(rng) if small else [c for c in hidden_cases(rng) if c[0] != "none"]
-            picked = [catalog[i] for i in rng.choice(len(catalog), size=size, replace=False)]
+            cases = catalog(rng, "small" if small else "full")
+            picked = [cases[i] for i in rng.choice(len(cases), size=size, replace=False)]
             hidden = [{"name": name, **values} for name, values, _ in picked]
             t0 = time.perf_counter()
             if small:

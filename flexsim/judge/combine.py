@@ -191,6 +191,12 @@ class Step:
     heldout: dict
     full: dict
 
+    @classmethod
+    def of(cls, action: str, current: dict) -> "Step":
+        """The step ``action`` that left the set ``current`` (members, tables and judgement of a trial)."""
+        return cls(action, [m.label for m in current["members"]], [dict(x) for x in current["tables"]],
+                   current["score"], current["removed"], dict(current["heldout"]), dict(current["full"]))
+
     def to_json(self) -> dict:
         return {"action": self.action, "effects": list(self.effects), "parameters": self.parameters,
                 "heldout_score": self.score, "removed": self.removed, "heldout_noise": dict(self.heldout),
@@ -214,7 +220,8 @@ class Selection:
     alternatives: list = field(default_factory=list)
 
 
-def _excess_left(job: Job, heldout: dict) -> float:
+def excess_left(job: Job, heldout: dict) -> float:
+    """The held-out excess error Σ_c sqrt((r_c² − 1 − δ)+) of a judgement ``heldout`` (channel -> RMS/σ)."""
     n_b = job.measurement.time.size - job.split
     return float(np.sum(excess(np.array([heldout[c] for c in job.outputs]), n_b)))
 
@@ -464,9 +471,7 @@ def _backward(job: Job, run: Mapper, current: dict, say: Progress, steps: list) 
             dropped = current["members"][i].label
             say(f"  dropping {dropped}: held-out {t['score']:.3g} without it vs {current['score']:.3g}")
             current = t
-            steps.append(Step(f"drop {dropped}", [m.label for m in current["members"]],
-                              [dict(x) for x in current["tables"]], current["score"], current["removed"],
-                              dict(current["heldout"]), dict(current["full"])))
+            steps.append(Step.of(f"drop {dropped}", current))
     return current
 
 
@@ -475,7 +480,7 @@ def _swaps(job: Job, run: Mapper, current: dict, singles: Sequence[CandidateFit]
     """The swap step (module docstring, step 4): replace one member of ``current`` by an unchosen candidate
     (it joins the end of the set), then the backward check."""
     for _ in range(MAX_SWAPS):
-        if _excess_left(job, current["heldout"]) <= 0:
+        if excess_left(job, current["heldout"]) <= 0:
             return current
         members, tables = current["members"], current["tables"]
         keys = {m.key for m in members}
@@ -516,9 +521,7 @@ def _swaps(job: Job, run: Mapper, current: dict, singles: Sequence[CandidateFit]
             return current
         current, old, new = taken
         say(f"  swapped {old} for {new}: held-out {current['score']:.3g} x noise")
-        steps.append(Step(f"swap {old} for {new}", [m.label for m in current["members"]],
-                          [dict(x) for x in current["tables"]], current["score"], current["removed"],
-                          dict(current["heldout"]), dict(current["full"])))
+        steps.append(Step.of(f"swap {old} for {new}", current))
         current = _backward(job, run, current, say, steps)
         if len(current["members"]) < 2:
             return current
@@ -529,7 +532,7 @@ def _not_separated(job: Job, t: dict, new: int, current: dict, fs: float) -> str
     """The identifiability rule (module docstring, step 2) for member ``new`` of trial ``t`` against the set
     ``current``: a note saying why it is not chosen, or None when it may be."""
     rho, other = _max_correlation(t["info"], new)
-    if rho < CORRELATED or _excess_left(job, t["heldout"]) <= SEPARATED * _excess_left(job, current["heldout"]):
+    if rho < CORRELATED or excess_left(job, t["heldout"]) <= SEPARATED * excess_left(job, current["heldout"]):
         return None
     a, b = t["members"][new].label, t["members"][other].label
     note = (f"{a} and {b} are not separated by these data (correlation {rho:.3f} of their joint fit, "
@@ -549,11 +552,10 @@ def _grow_from(job: Job, problem: Problem, run: Mapper, first: CandidateFit, sin
     reached: set = set()
     current = {"members": [first.candidate], "tables": [dict(first.parameters)], "score": first.score,
                "removed": first.removed, "heldout": dict(first.heldout), "full": dict(first.full), "info": {}}
-    steps = [Step(f"add {first.candidate.label}", [first.candidate.label], [dict(first.parameters)], first.score,
-                  first.removed, dict(first.heldout), dict(first.full))]
+    steps = [Step.of(f"add {first.candidate.label}", current)]
     notes: list[str] = []
     refused: set[str] = set()
-    while len(current["members"]) < MAX_EFFECTS and _excess_left(job, current["heldout"]) > 0:
+    while len(current["members"]) < MAX_EFFECTS and excess_left(job, current["heldout"]) > 0:
         here = frozenset(m.key for m in current["members"])
         # a set an earlier start reached (or began from: a backward check can drop back to its single effect)
         if here in seen and here != frozenset({first.candidate.key}):
@@ -596,9 +598,7 @@ def _grow_from(job: Job, problem: Problem, run: Mapper, first: CandidateFit, sin
             chosen = _pair_choice(job, run, current, ranked, fs, say, notes)
             if chosen is not None:
                 added = " + ".join(m.label for m in chosen["members"][-2:])
-                steps.append(Step(f"add {added}", [m.label for m in chosen["members"]],
-                                  [dict(x) for x in chosen["tables"]], chosen["score"], chosen["removed"],
-                                  dict(chosen["heldout"]), dict(chosen["full"])))
+                steps.append(Step.of(f"add {added}", chosen))
                 current = _backward(job, run, chosen, say, steps)
                 continue
         if chosen is None:
@@ -611,11 +611,9 @@ def _grow_from(job: Job, problem: Problem, run: Mapper, first: CandidateFit, sin
             refused.clear()  # a refusal was against a member that may be gone
             continue
         current = chosen
-        steps.append(Step(f"add {current['members'][-1].label}", [m.label for m in current["members"]],
-                          [dict(x) for x in current["tables"]], current["score"], current["removed"],
-                          dict(current["heldout"]), dict(current["full"])))
+        steps.append(Step.of(f"add {current['members'][-1].label}", current))
         current = _backward(job, run, current, say, steps)
-        if len(current["members"]) >= MAX_EFFECTS and _excess_left(job, current["heldout"]) > 0:
+        if len(current["members"]) >= MAX_EFFECTS and excess_left(job, current["heldout"]) > 0:
             swapped = _swaps(job, run, current, singles, fs, say, steps, notes)
             if swapped is not current:
                 refused.clear()

@@ -75,14 +75,13 @@ from flexsim.errors import FlexsimError, PluginError
 from flexsim.files import modelfile
 from flexsim.judge.apply import applied_model_text
 from flexsim.judge.candidates import Candidate, CandidateFit, candidates
-from flexsim.judge.combine import TASKS, Selection, select
+from flexsim.judge.combine import TASKS, Selection, excess_left, select
 from flexsim.judge import large_motion
 from flexsim.judge.configuration import with_measured_configuration
 from flexsim.judge.compare import (NONLINEAR_MAX_ELEMENTS, Comparison, check_compatible, compare, compared_outputs,
                                    finite_json)
 from flexsim.judge.fit import (FitFailure, Job, Problem, can_win, channel_ratio, fit_one, fit_parameters, fit_stops,
                                screen_one, stop_one)
-from flexsim.judge.fit import excess as excess_of
 from flexsim.judge.refine import converged_replay
 from flexsim.judge.sensor_only import sensor_only
 from flexsim.judge.residuals import NOISE_MATCH, channel_scales, rms
@@ -437,8 +436,7 @@ def _diagnose(spec, measurement, names, refine, tolerance, max_elements, modes, 
         selection = None
         if not matched and best is not None:
             search = fits
-            if large is not None and float(np.sum(excess_of(np.array([best.heldout[c] for c in outputs]),
-                                                         len(measurement.time) - split))) > 0:
+            if large is not None and excess_left(job, best.heldout) > 0:
                 # the set's next effects are screened again with the winner (large_motion.additions)
                 say(f"screening the candidates for a second effect with {best.candidate.label}")
                 search = [best] + large_motion.additions(problem, [best], every, model0, split + 1, progress=say,

@@ -673,18 +673,20 @@ def additions(problem, members: Sequence, cands, model0, stop: int, keep: int = 
     return [CandidateFit(c, parameters=values) for cost, c, values in scored[:keep] if math.isfinite(cost)]
 
 
-def correction_at(problem: LargeMotionProblem, declarations: Sequence[dict]) -> np.ndarray:
+def correction_at(problem: LargeMotionProblem, declarations: Sequence[dict],
+                  fine: Callable[[Sequence[dict]], NonlinearTwoLink] | None = None) -> np.ndarray:
     """The fit replays' correction y_fine(p) − y_fit(p) at the effects ``declarations``, over the whole record.
 
-    One replay on the converged mesh (:meth:`FitSettings.fine`); the fit-mesh one comes from the problem's cache
-    when it was made. Raises :class:`flexsim.errors.FlexsimError` when a replay fails.
+    One replay on the converged mesh (``fine``, the converged model with the effects given: by default
+    :meth:`FitSettings.fine`); the fit-mesh one comes from the problem's cache when it was made. Raises
+    :class:`flexsim.errors.FlexsimError` when a replay fails.
     """
     coarse = problem.base_build(list(declarations))
     Y_fit = problem.simulate(coarse) - problem.settings.correction
     if np.any(np.abs(Y_fit) >= 0.5 * FAILED_RESIDUAL * problem.sigma[None, :]):
         raise FlexsimError("the fit-mesh replay failed at these parameters")
-    Y_fine, _ = simulate_outputs(problem.settings.fine(declarations), problem.time, problem.U, problem.outputs,
-                                 problem.m.input_hold)
+    Y_fine, _ = simulate_outputs((fine or problem.settings.fine)(declarations), problem.time, problem.U,
+                                 problem.outputs, problem.m.input_hold)
     return Y_fine - Y_fit
 
 
@@ -707,14 +709,7 @@ def polish(problem: LargeMotionProblem, fit, model0, fine: Callable[[Sequence[di
     from flexsim.judge.residuals import rms
 
     for _ in range(iterations):
-        declaration = [fit.declaration()]
-        if fine is None:
-            problem.settings.correction = correction_at(problem, declaration)
-        else:
-            Y_fit = problem.simulate(problem.model(fit.candidate, fit.parameters)) - problem.settings.correction
-            Y_fine, _ = simulate_outputs(fine(declaration), problem.time, problem.U, problem.outputs,
-                                         problem.m.input_hold)
-            problem.settings.correction = Y_fine - Y_fit
+        problem.settings.correction = correction_at(problem, [fit.declaration()], fine)
         try:
             values, unc, at_bound, R = fit_parameters(problem, fit.candidate, model0, [None], start=fit.parameters,
                                                       scan=False)
